@@ -1,6 +1,7 @@
 """The 2D frictional model (SM S8): LAMMPS' contact law against the paper's formulas on two
 grains, the damped-dynamics minimiser, and the protocols on small packings (N <= 64)."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -244,3 +245,27 @@ def test_cli_registers_frictional():
     assert args.n == 16 and args.seeds == [1, 2] and callable(args.func)
     with pytest.raises(ValueError, match="--force"):
         args.func(ap.parse_args(["frictional", "--preset", "paper"]))
+
+
+def test_sessions_share_the_instance_setup(tmp_path):
+    """LammpsSession and FrictionalSession open LAMMPS through one helper
+    (`LammpsSession._start_instance`): the log goes where asked, the private temporary
+    directory (prefix per kind) holds the data file and disappears on close, the diameters are
+    a copy."""
+    from granshear.lammps_runtime import LammpsSession
+    from granshear.packing import random_packing
+
+    fp = frictional_packing(16, 0.80, seed=0)
+    for cls, pk, prefix in ((FrictionalSession, fp, "granshear_fric_"),
+                            (LammpsSession, random_packing(16, 2, 0.80, seed=0), "granshear_lmp_")):
+        log = tmp_path / cls.__name__ / "log.lammps"
+        with cls(pk, log=log, workdir=tmp_path) as s:
+            tmp = Path(s._tmp.name)
+            assert tmp.parent == tmp_path and tmp.name.startswith(prefix) and (tmp / "packing.data").is_file()
+            assert s.log_path == log and log.is_file()
+            assert s.diameters is not pk.diameters
+            np.testing.assert_array_equal(s.diameters, pk.diameters)
+            s._evaluate()
+            assert s.pressure() > 0 and abs(s.phi() - pk.phi) < 1e-12
+        assert not tmp.exists() and s.lmp is None
+        assert ("granular" in log.read_text()) == (cls is FrictionalSession)

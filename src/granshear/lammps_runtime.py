@@ -278,15 +278,8 @@ class LammpsSession:
             raise ValueError(f"k_v (contact stiffness) must be > 0, got {k_v!r}")
         if pair not in ("types", "lepton"):
             raise ValueError(f"pair must be 'types' or 'lepton', got {pair!r}")
-        lammps = load_lammps()
         self.k_v, self.pair, self.d, self.n = float(k_v), pair, packing.d, packing.n
-        self.templates = Path(templates) if templates else template_dir()
-        self._tmp = tempfile.TemporaryDirectory(prefix="granshear_lmp_", dir=workdir)
-        wd = Path(self._tmp.name)
-        self.log_path = Path(log) if log else wd / "log.lammps"
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self.lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", str(self.log_path), "-nocite"])
-        self.diameters = packing.diameters.copy()
+        wd = self._start_instance(packing, log=log, templates=templates, workdir=workdir, prefix="granshear_lmp_")
         if pair == "types":
             types, species = species_of(packing.diameters, max_types=max_types)
         else:
@@ -308,6 +301,23 @@ class LammpsSession:
         self.run_template("setup.lmp", data_file=data, dimension=self.d, kv=self.k_v, pair=pair,
                           pair_file=pf, dmax=float(packing.diameters.max()), skin=skin)
         self.info = packing.info
+
+    def _start_instance(self, packing: Packing, *, log=None, templates=None, workdir=None,
+                        prefix: str = "granshear_lmp_") -> Path:
+        """Set-up shared by every session kind (`LammpsSession`, `granshear.frictional.FrictionalSession`):
+        the templates folder, a private temporary directory (``prefix``, under ``workdir``), the
+        log file (``log`` or ``<tmp>/log.lammps``, parent folders created), one LAMMPS instance
+        writing only to that log, and a copy of the diameters. Returns the temporary directory
+        (for the data file and other inputs); `close` removes it."""
+        lammps = load_lammps()
+        self.templates = Path(templates) if templates else template_dir()
+        self._tmp = tempfile.TemporaryDirectory(prefix=prefix, dir=workdir)
+        wd = Path(self._tmp.name)
+        self.log_path = Path(log) if log else wd / "log.lammps"
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self.lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", str(self.log_path), "-nocite"])
+        self.diameters = packing.diameters.copy()
+        return wd
 
     # -- low level
     def command(self, cmd: str):

@@ -34,15 +34,13 @@ Python); see benchmarks/bench_frictional.py for which is faster.
 from __future__ import annotations
 
 import math
-import tempfile
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
-from ..lammps_runtime import LammpsSession, NotConvergedError, load_lammps, species_of, template_dir, write_data_file
+from ..lammps_runtime import LammpsSession, NotConvergedError, species_of, write_data_file
 from ..packing import BidisperseDiameters, Packing, random_packing
 
 __all__ = ["FrictionalModel", "RelaxParams", "RelaxResult", "FrictionalSession", "frictional_packing",
@@ -250,17 +248,10 @@ class FrictionalSession(LammpsSession):
             raise TypeError(f"packing must be a granshear.Packing, got {type(packing).__name__}")
         if packing.d != 2:
             raise ValueError(f"the frictional model is 2D; got a packing with d = {packing.d}")
-        lammps = load_lammps()
         self.model = (model or FrictionalModel()).validate()
         self.k_v = self.model.kn
         self.pair, self.d, self.n = "granular", 2, packing.n
-        self.templates = Path(templates) if templates else template_dir()
-        self._tmp = tempfile.TemporaryDirectory(prefix="granshear_fric_", dir=workdir)
-        wd = Path(self._tmp.name)
-        self.log_path = Path(log) if log else wd / "log.lammps"
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self.lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", str(self.log_path), "-nocite"])
-        self.diameters = packing.diameters.copy()
+        wd = self._start_instance(packing, log=log, templates=templates, workdir=workdir, prefix="granshear_fric_")
         self.types, self.species = species_of(packing.diameters, max_types=10**9)
         data = wd / "packing.data"
         write_data_file(packing, data, types=self.types)
