@@ -72,48 +72,13 @@ def tasks_for(p: dict) -> list:
 
 
 def analyse_group(curves, p):
-    """Average curve, nu, yield point, with jackknife errors over samples."""
-    from granshear.analysis.curves import average_curves, fit_nonlinear_exponent
-    from granshear.analysis.yielding import breaking_points, yield_point
+    """The per-group analysis `granshear.analysis.GroupAnalysis` (average curve, nu, yield point
+    of the average curve, single-sample breaking points; errors by bootstrap over samples) as a
+    dict; no raw-maximum fallback: eps_Y is NaN (with ``yield_message``) where the polynomial peak
+    fit of the average curve fails."""
+    from granshear.analysis import analyse_group as analyse
 
-    avg = average_curves(curves)
-    out = dict(n_samples=len(curves), strain=avg.strain, stress=avg.mean, sem=avg.sem)
-    # single-sample breaking points (largest stress drop of each curve, SM S10): a yield-strain
-    # estimate with an error bar even where the average curve is too noisy for the peak fit
-    bp = breaking_points(curves)
-    out.update(eps_b=bp.mean, eps_b_err=bp.sem)
-    try:
-        fit = fit_nonlinear_exponent(avg.strain, avg.mean, eps_min=p["eps_min"], x=p["x"])
-        out.update(nu=fit.nu, nu_fit_err=fit.nu_err)
-    except ValueError as exc:
-        out.update(nu=math.nan, nu_fit_err=math.nan, nu_message=str(exc))
-    try:
-        yp = yield_point(avg.strain, avg.mean, c=p["c"], n_boot=0)
-        out.update(eps_Y=yp.eps_Y, sigma_Y=yp.sigma_Y)
-    except ValueError as exc:
-        out.update(eps_Y=math.nan, sigma_Y=math.nan, yield_message=str(exc))
-    # jackknife over samples
-    if len(curves) >= 3:
-        jk = {"nu": [], "eps_Y": [], "sigma_Y": []}
-        for k in range(len(curves)):
-            sub = average_curves([c for i, c in enumerate(curves) if i != k])
-            try:
-                jk["nu"].append(fit_nonlinear_exponent(sub.strain, sub.mean, eps_min=p["eps_min"], x=p["x"]).nu)
-            except ValueError:
-                pass
-            try:
-                y = yield_point(sub.strain, sub.mean, c=p["c"], n_boot=0)
-                jk["eps_Y"].append(y.eps_Y)
-                jk["sigma_Y"].append(y.sigma_Y)
-            except ValueError:
-                pass
-        for k, v in jk.items():
-            m = len(v)
-            out[f"{k}_err"] = float(np.sqrt((m - 1) / m * np.sum((np.array(v) - np.mean(v)) ** 2))) if m >= 3 else math.nan
-    else:
-        for k in ("nu", "eps_Y", "sigma_Y"):
-            out[f"{k}_err"] = out.get(f"{k}_fit_err", math.nan) if k == "nu" else math.nan
-    return out
+    return analyse(curves, eps_min=p["eps_min"], x=p["x"], c=p["c"]).as_dict()
 
 
 def main(argv=None):
@@ -149,7 +114,8 @@ def main(argv=None):
         phij = [s["phi_j"] for s in summaries if s["p0"] == p0 and s["phi_g"] == pg]
         rows.append(dict(P0=p0, phi_g=pg, samples=r["n_samples"], phi_j=float(np.mean(phij)), nu=r["nu"],
                          nu_err=r["nu_err"], eps_Y=r["eps_Y"], eps_Y_err=r["eps_Y_err"], sigma_Y=r["sigma_Y"],
-                         sigma_Y_err=r["sigma_Y_err"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"]))
+                         sigma_Y_err=r["sigma_Y_err"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"],
+                         yield_method=r["yield_method"], error_method=r["error_method"]))
     with open(out / "table.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -158,7 +124,9 @@ def main(argv=None):
     (out / "summary.json").write_text(json.dumps(dict(rows=rows, verdict=verdict), indent=1))
     write_report(out, "Fig. 3 — yielding and non-linear elasticity", p, [
         ("Stress–strain curves", "Average over samples (shaded: standard error); fits sigma ~ eps^nu (dashed) in "
-         f"eps >= {p['eps_min']} and sigma < {p['x']} sigma_max; yield points at sigma = {p['c']} sigma_max.",
+         f"eps >= {p['eps_min']} and sigma < {p['x']} sigma_max; yield points at sigma = {p['c']} sigma_max. "
+         "Errors of nu, eps_Y, sigma_Y: bootstrap over samples (nu: or the fit's standard error if larger; "
+         "error_method 'fit': fewer than 3 samples); eps_b: mean +- SEM of the single-curve breaking points.",
          [figs[0]]),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
     ])

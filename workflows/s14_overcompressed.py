@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import sys
 import time
@@ -34,40 +33,12 @@ estimate_core_seconds = fig3.estimate_core_seconds
 
 
 def analyse(curves, p):
-    """Average curve, nu, yield point (bootstrap errors of the polynomial fit), and the jackknife
-    over samples of nu and eps_Y when there are >= 3 samples."""
-    from granshear.analysis import average_curves, fit_nonlinear_exponent, yield_point
-    from granshear.analysis.curves import jackknife_error
+    """The per-group analysis `granshear.analysis.GroupAnalysis` as a dict (average curve, nu,
+    yield point, breaking points; errors by bootstrap over samples), with the raw-maximum
+    fallback for the yield point of noisy small-N curves (``yield_method`` 'raw max')."""
+    from granshear.analysis import analyse_group
 
-    avg = average_curves(curves)
-    r = dict(n_samples=len(curves), strain=avg.strain, stress=avg.mean, sem=avg.sem)
-    try:
-        f = fit_nonlinear_exponent(avg.strain, avg.mean, eps_min=p["eps_min"], x=p["x"])
-        r.update(nu=f.nu, nu_err=f.nu_err, fit=f)
-    except ValueError as exc:
-        r.update(nu=math.nan, nu_err=math.nan, fit=None, nu_message=str(exc))
-    try:
-        y = yield_point(avg.strain, avg.mean, c=p["c"])
-        r.update(eps_Y=y.eps_Y, eps_Y_err=y.eps_Y_err, sigma_Y=y.sigma_Y, sigma_Y_err=y.sigma_Y_err,
-                 yield_method="fit")
-    except ValueError as exc:
-        # noisy small-N curves: the raw maximum of the average curve, labelled as such (no error)
-        k = int(np.argmax(avg.mean))
-        ok = 0 < k < len(avg.mean) - 1
-        r.update(eps_Y=float(avg.strain[k]) if ok else math.nan, eps_Y_err=math.nan,
-                 sigma_Y=float(avg.mean[k]) if ok else math.nan, sigma_Y_err=math.nan,
-                 yield_method="raw max" if ok else "none", yield_message=str(exc))
-    if len(curves) >= 3:
-        jk = []
-        for k in range(len(curves)):
-            sub = average_curves([c for i, c in enumerate(curves) if i != k])
-            try:
-                jk.append(fit_nonlinear_exponent(sub.strain, sub.mean, eps_min=p["eps_min"], x=p["x"]).nu)
-            except ValueError:
-                pass
-        if len(jk) >= 3:
-            r["nu_err"] = max(r["nu_err"], jackknife_error(jk))
-    return r
+    return analyse_group(curves, eps_min=p["eps_min"], x=p["x"], c=p["c"], yield_fallback="raw_max").as_dict()
 
 
 def main(argv=None):
@@ -99,7 +70,8 @@ def main(argv=None):
         phij = [s["phi_j"] for s in summaries if s["p0"] == p0 and s["phi_g"] == pg]
         rows.append(dict(P0=p0, phi_g=pg, samples=r["n_samples"], phi_j=float(np.mean(phij)), nu=r["nu"],
                          nu_err=r["nu_err"], eps_Y=r["eps_Y"], eps_Y_err=r["eps_Y_err"], sigma_Y=r["sigma_Y"],
-                         sigma_Y_err=r["sigma_Y_err"], yield_method=r["yield_method"]))
+                         sigma_Y_err=r["sigma_Y_err"], yield_method=r["yield_method"], eps_b=r["eps_b"],
+                         eps_b_err=r["eps_b_err"], error_method=r["error_method"]))
     figs = plot(results, p, out)
     with open(out / "table.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -112,9 +84,11 @@ def main(argv=None):
     (out / "summary.json").write_text(json.dumps(dict(rows=rows, verdict=verdict), indent=1, default=str))
     write_report(out, "Fig. S14 — over-compressed systems (P0 = 10)", p, [
         ("Stress–strain curves", "Average over samples (shaded: SEM), yield points (circles) at sigma = "
-         f"{p['c']} sigma_max (errors: residual bootstrap of the polynomial fit; "
+         f"{p['c']} sigma_max (errors of nu, eps_Y, sigma_Y: bootstrap over samples, nu: or the fit's "
+         "standard error if larger; error_method 'fit': fewer than 3 samples, the fits' own errors; "
          "yield_method 'raw max': the polynomial fit failed on a noisy small-N curve and "
-         "the largest point of the average curve is shown instead, without error); right: log-log with the nu "
+         "the largest point of the average curve is shown instead; eps_b: mean +- SEM of the single-curve "
+         "breaking points); right: log-log with the nu "
          f"fit (eps >= {p['eps_min']}, sigma < {p['x']} sigma_max) dashed. {verdict}", figs, rows)])
     print(verdict)
     print(f"report: {out / 'report.md'}")

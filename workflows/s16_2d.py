@@ -28,8 +28,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from s14_overcompressed import analyse  # noqa: E402  (same per-group analysis: nu, yield point, jackknife)
 
 PRESETS = {
     # small: P0 = 10 instead of the paper's 1e2 (unreachable here, see P0_MAX_2D)
@@ -102,14 +100,18 @@ def main(argv=None):
     for t in tasks:
         lg = Store(out / "samples" / f"{t['key']}.h5", create=False).read_log("shear")
         groups.setdefault((t["p0"], t["phi_g"] or 0.0), []).append((lg["strain"], lg["stress"]))
-    results = {k: analyse(c, p) for k, c in sorted(groups.items())}
+    from granshear.analysis import analyse_group
+
+    results = {k: analyse_group(c, eps_min=p["eps_min"], x=p["x"], c=p["c"], yield_fallback="raw_max").as_dict()
+               for k, c in sorted(groups.items())}
     rows = []
     for (p0, pg), r in results.items():
         phij = [s["phi_j"] for s in summaries if s["p0"] == p0 and (s["phi_g"] or 0.0) == pg]
         rows.append(dict(P0=p0, preparation=_prep(pg), samples=r["n_samples"], phi_j=float(np.mean(phij)),
                          nu=r["nu"], nu_err=r["nu_err"], eps_Y=r["eps_Y"], eps_Y_err=r["eps_Y_err"],
                          sigma_Y=r["sigma_Y"], sigma_Y_err=r["sigma_Y_err"],
-                         yield_method=r["yield_method"]))
+                         yield_method=r["yield_method"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"],
+                         error_method=r["error_method"]))
     figs = plot(results, p, out)
     with open(out / "table.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -121,10 +123,11 @@ def main(argv=None):
     write_report(out, "Fig. S16 — 2D frictionless model", p, [
         ("Stress–strain curves", f"(A) P0 = {p['p0'][0]:g} and (B) P0 = {p['p0'][-1]:g} (paper: 1e-2 and 1e2, "
          "see the NOTE in the script): averages over samples (shaded: SEM), yield points "
-         f"(circles) at sigma = {p['c']} sigma_max (errors: bootstrap of the polynomial fit; "
-         "yield_method 'raw max': the polynomial fit failed on a noisy small-N curve and "
-         "the largest point of the average curve is shown instead, without error); insets log-log. "
-         f"nu fitted in eps >= {p['eps_min']}, sigma < {p['x']} sigma_max (error: max of fit and jackknife). "
+         f"(circles) at sigma = {p['c']} sigma_max (errors: bootstrap over samples, error_method 'fit': fewer "
+         "than 3 samples, the fits' own errors; yield_method 'raw max': the polynomial fit failed on a noisy "
+         "small-N curve and the largest point of the average curve is shown instead); insets log-log. "
+         f"nu fitted in eps >= {p['eps_min']}, sigma < {p['x']} sigma_max (error: the larger of the fit's and "
+         "the bootstrap's). "
          f"{verdict}", figs, rows)])
     print(verdict)
     print(f"report: {out / 'report.md'}")

@@ -7,6 +7,7 @@ results are properties that raise "not computed yet" before. See docs/analysis.m
 from ._base import NotComputedError
 from .curves import (CurveAverage, ExponentXDependence, NonlinearExponent, average_curves,
                      fit_nonlinear_exponent, nu_vs_x)
+from .group import GroupAnalysis, analyse_group
 from .edwards import (PAPER_DV2_COEFFICIENTS, PHI_J_POINT, EdwardsEntropy, PowerLawOffsetFit, entropy_vs_stress,
                       fit_power_law_offset)
 from .join import EnsembleTable, eft_breaking_point, ensemble_table, group_runs, xi_holographic
@@ -23,4 +24,4 @@ __all__ = ["NotComputedError", "CurveAverage", "ExponentXDependence", "Nonlinear
            "empty_power_cells", "lammps_voronoi_volumes", "voronoi_volumes", "PAPER_DV2_COEFFICIENTS", "PHI_J_POINT",
            "EdwardsEntropy", "PowerLawOffsetFit", "entropy_vs_stress", "fit_power_law_offset", "EnsembleTable",
            "eft_breaking_point", "ensemble_table", "group_runs", "xi_holographic", "ConfigurationalEntropyRoute",
-           "read_table"]
+           "read_table", "GroupAnalysis", "analyse_group"]
