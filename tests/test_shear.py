@@ -294,6 +294,60 @@ def test_decompress_to_jamming_keeps_strain():
     assert set(np.round(steps / 1e-6, 6)) <= {100.0, 25.0, 5.0, 1.0}
 
 
+def test_decompress_resume_gives_the_same_phi_j(tmp_path):
+    """A decompression stopped after k of its steps (max_steps = k: NotConvergedError, the k
+    steps stored) and called again resumes from the stored checkpoint and ends at the same phi_j
+    and phi_unjammed as an uninterrupted one (to 1e-12), with the same phi path; a complete run
+    is then returned from the store."""
+    p = jammed(32, 2)
+    r0 = shear.aqs(p, 0.01, 1e-3).packing
+    sched = lambda P: -1e-3 if P > 0.5 else -2e-4  # noqa: E731  (two bands, crossed after the stop)
+    ref = shear.decompress_to_jamming(r0, schedule=sched)
+    assert ref.jammed_input and ref.steps >= 6
+    k = ref.steps // 2
+    st = Store(tmp_path / "d.h5")
+    with pytest.raises(NotConvergedError, match="resume") as exc:
+        shear.decompress_to_jamming(r0, schedule=sched, store=st, run="dec", max_steps=k, flush_every=2)
+    assert exc.value.result["steps"] == k
+    a = st.run_attrs("dec")
+    assert not a["complete"] and a["last_complete_step"] == k
+    np.testing.assert_allclose(st.read_log("dec")["phi"], ref.log["phi"][:k + 1], rtol=0, atol=1e-13)
+    res = shear.decompress_to_jamming(r0, schedule=sched, store=st, run="dec", flush_every=2)
+    assert res.resumed_from == k and res.steps == ref.steps
+    assert res.phi_j == pytest.approx(ref.phi_j, abs=1e-12)
+    assert res.phi_unjammed == pytest.approx(ref.phi_unjammed, abs=1e-12)
+    np.testing.assert_allclose(res.log["phi"], ref.log["phi"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(st.read_log("dec")["phi"], ref.log["phi"], rtol=0, atol=1e-12)
+    assert res.log["energy"][-1] < 1e-13 < res.log["energy"][-2]
+    assert st.run_attrs("dec")["complete"] and st.run_attrs("dec")["result"]["phi_j"] == pytest.approx(ref.phi_j)
+    assert st.read_run_packing("dec", "jammed").phi == pytest.approx(ref.phi_j, abs=1e-12)
+    again = shear.decompress_to_jamming(r0, schedule=sched, store=st, run="dec")
+    assert again.resumed_from == -1 and again.phi_j == res.phi_j and again.steps == res.steps
+    with pytest.raises(ValueError, match="other parameters"):
+        shear.decompress_to_jamming(r0, schedule=sched, store=st, run="dec", e_jam=1e-12)
+    with pytest.raises(FileExistsError):
+        shear.decompress_to_jamming(r0, schedule=sched, store=st, run="dec", resume=False)
+
+
+def test_decompress_unjammed_input_is_flagged_with_a_bound(tmp_path):
+    """An input that is already unjammed (E/N < e_jam) is not decompressed: jammed_input False,
+    phi_j NaN, and phi_j > phi_j_lower = the input's phi (the state is unjammed there); stored as
+    a complete run with that result."""
+    p = jammed(32, 2)
+    ref = shear.decompress_to_jamming(p, schedule=lambda P: -2e-3)
+    u = ref.packing_unjammed
+    assert ref.log["energy"][-1] < 1e-13
+    st = Store(tmp_path / "u.h5")
+    r = shear.decompress_to_jamming(u, store=st, run="u")
+    assert not r.jammed_input and np.isnan(r.phi_j) and r.packing is None and r.steps == 0
+    assert r.phi_j_lower == pytest.approx(u.phi, abs=1e-14) and r.phi_j_lower < ref.phi_j
+    assert r.log["energy"][0] < 1e-13 and len(r.log["phi"]) == 1
+    a = st.run_attrs("u")
+    assert a["complete"] and a["result"]["unjammed"] and a["result"]["phi_j_lower"] == pytest.approx(u.phi)
+    back = shear.decompress_to_jamming(u, store=st, run="u")
+    assert not back.jammed_input and np.isnan(back.phi_j) and back.phi_j_lower == pytest.approx(u.phi)
+
+
 # ---------------------------------------------------------------------- CLI
 def test_cli_shear_cycle_decompress(tmp_path, capsys):
     import argparse

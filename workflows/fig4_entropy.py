@@ -103,7 +103,7 @@ def estimate_core_seconds(p: dict) -> float:
 def fig4_task(task: dict, path) -> dict:
     """sample_task (AQS with snapshots) then decompression of every snapshot; run 'fig4' marks done."""
     from granshear.pipeline import sample_task
-    from granshear.shear import decompress_to_jamming, total_strain
+    from granshear.shear import decompress_to_jamming
     from granshear.store import Store
 
     t = {k: v for k, v in task.items() if k != "dec_steps"}
@@ -117,18 +117,12 @@ def fig4_task(task: dict, path) -> dict:
         if st.has_run(run) and st.run_attrs(run).get("complete"):
             decs.append(st.run_attrs(run)["result"])
             continue
-        try:
-            res = decompress_to_jamming(pk, schedule=_schedule(task["dec_steps"]), tol=task["tol"], store=st,
-                                        run=run, overwrite=True)
-            decs.append(res.summary())
-        except ValueError as exc:
-            if "not jammed" not in str(exc):
-                raise
-            # the sheared state itself is unjammed (small N near jamming): no phi_j at this strain
-            r = dict(phi_j=math.nan, strain=total_strain(pk), unjammed=True, message=str(exc))
-            st.create_run(run, "decompress", dict(kind="decompress", strain=total_strain(pk)), overwrite=True)
-            st.finish_run(run, r)
-            decs.append(r)
+        # resume=True: an interrupted decompression continues from its stored checkpoint; a sheared
+        # state that is itself unjammed (small N near jamming) comes back flagged (jammed_input False,
+        # phi_j NaN, phi_j > phi_j_lower): no phi_j at this strain, kept out of the averages
+        res = decompress_to_jamming(pk, schedule=_schedule(task["dec_steps"]), tol=task["tol"], store=st, run=run,
+                                    resume=True)
+        decs.append(res.summary())
     summary.update(n_decompressions=len(decs), n_unjammed=sum(1 for d in decs if not np.isfinite(d["phi_j"])))
     st.create_run("fig4", "fig4", {k: v for k, v in task.items() if k != "key"}, overwrite=True)
     st.finish_run("fig4", summary)
