@@ -273,6 +273,25 @@ def test_mechanical_anneal_stops_when_unjammed_for_a_cycle():
     assert len(r.log["strain"]) == 40
 
 
+def test_mechanical_anneal_unconverged_raises_with_the_partial_result():
+    """Far above jamming (2D, phi = 0.9) a cycle of +-0.01 never unjams: after max_cycles = 2 the
+    annealing raises NotConvergedError carrying the partial AnnealResult (converged False, E/N of
+    each cycle above e_jam, not compressed); allow_unconverged=True returns it flagged, compressed
+    to P >= P0 (here the state is already far above P0 = 0.1: no compression step)."""
+    p = random_packing(32, 2, 0.9, seed=5)
+    with pytest.raises(NotConvergedError, match="did not converge") as exc:
+        shear.mechanical_anneal(p, strain_max=0.01, step=2e-3, max_cycles=2, p0=0.1, dphi=2e-3)
+    r = exc.value.result
+    assert not r.converged and r.cycles == 2 and r.packing is None
+    assert np.all(r.max_energy_per_cycle > 1e-13) and r.pressure > 0.1
+    assert r.phi == pytest.approx(0.9, abs=1e-12) and len(r.log["strain"]) == 2 * 20
+    ok = shear.mechanical_anneal(p, strain_max=0.01, step=2e-3, max_cycles=2, p0=0.1, dphi=2e-3,
+                                 allow_unconverged=True)
+    assert not ok.converged and ok.cycles == 2 and ok.pressure >= 0.1
+    assert ok.phi == pytest.approx(0.9, abs=1e-12)  # already above P0: not compressed further
+    assert ok.pressure == pytest.approx(r.pressure, rel=1e-9)
+
+
 # ---------------------------------------------------------------------- decompression at fixed strain
 def test_decompress_to_jamming_keeps_strain():
     """phi_j(eps): decompression at fixed strain with the paper's pressure-dependent steps stops

@@ -94,7 +94,8 @@ def s15_task(task: dict, path) -> dict:
         else:
             start = random_packing(t["n"], t["d"], t["phi_start"], seed=t["seed"])
             r = mechanical_anneal(start, t["strain_max"], t["anneal_step"], max_cycles=int(t["max_cycles"]),
-                                  e_jam=t["e_jam"], p0=t["p0"], dphi=t["dphi_p"], tol=t["tol"])
+                                  e_jam=t["e_jam"], p0=t["p0"], dphi=t["dphi_p"], tol=t["tol"],
+                                  allow_unconverged=True)  # kept, flagged: the table's `converged` column
             a = dict(cycles=int(r.cycles), converged=bool(r.converged), phi=float(r.phi), pressure=float(r.pressure),
                      max_energy_last_cycle=float(r.max_energy_per_cycle[-1]))
             st.create_run("anneal", "anneal", {k: v for k, v in task.items() if k != "key"}, overwrite=True)

@@ -571,13 +571,19 @@ class AnnealResult:
 def mechanical_anneal(packing: Packing, strain_max: float = 0.05, step: float = 1e-3, *, max_cycles: int = 1000,
                       e_jam: float = 1e-13, p0: Optional[float] = None, dphi: float = 1e-5, k_v: float = 1e3,
                       pair: str = "types", minimizer=None, progress: bool = False, log_path=None,
-                      **fire) -> AnnealResult:
+                      allow_unconverged: bool = False, **fire) -> AnnealResult:
     """Protocol (i)-(iv) of SM S6 "Mechanically trained systems": cycles
     0 -> strain_max -> -strain_max -> 0 at constant volume with ``step`` (paper: 1e-3, 0.05)
     until the system stays unjammed (E/N < ``e_jam`` = 1e-13) during a whole cycle; then, if
     ``p0`` is given, compress by ``dphi`` (1e-5) to P >= p0. The input is the packing at phi0
     (paper: random configurations compressed to phi0 = 0.66). Minimisations of unjammed states
-    stop once E/N < e_jam (they can only end unjammed)."""
+    stop once E/N < e_jam (they can only end unjammed).
+
+    Not converged (no cycle stayed unjammed within ``max_cycles``): `NotConvergedError` with the
+    partial `AnnealResult` as ``.result`` (``converged`` False, ``packing`` None: not compressed),
+    per the rule that nothing unconverged is accepted silently. ``allow_unconverged=True``
+    returns that case instead, flagged ``converged=False``, compressed to P0 if ``p0`` is given
+    (a still-jammed packing may already be above P0: ``pressure`` says where it is)."""
     _check_packing(packing)
     params = _fire_params(minimizer, fire)
     if abs(total_strain(packing)) > 1e-12:
@@ -613,6 +619,15 @@ def mechanical_anneal(packing: Packing, strain_max: float = 0.05, step: float = 
             bar.close()
         unj = s.packing(strain=0.0, tilt_flips=0)
         out, P = None, float(s.pressure())
+        if not converged and not allow_unconverged:
+            partial = AnnealResult(cycles=len(emax), converged=False, packing_unjammed=unj, packing=None, phi=s.phi(),
+                                   pressure=P, max_energy_per_cycle=np.array(emax),
+                                   log={k: np.asarray(v) for k, v in log.items()}, wall_time=time.perf_counter() - t0)
+            raise NotConvergedError(f"mechanical annealing did not converge: no cycle stayed unjammed (E/N < e_jam = "
+                                    f"{e_jam:g}) in max_cycles = {max_cycles} (largest E/N of the last cycle "
+                                    f"{emax[-1] if emax else math.nan:.3e}); raise max_cycles, start at a lower phi, or pass "
+                                    "allow_unconverged=True to keep the state flagged converged=False",
+                                    result=partial)
         if p0 is not None:
             compress_to_pressure(s, p0, dphi=dphi, params=params, e_jam=e_jam)
             out = s.packing(strain=0.0, tilt_flips=0)
