@@ -247,3 +247,51 @@ def test_bad_input_clear_errors():
         equilibrate(64, 3, 0.3, 10, swap_fraction=1.5)
     with pytest.raises(ValueError, match="swap_window"):
         equilibrate(64, 3, 0.3, 10, swap_window=-0.1)
+
+
+def _check_list_invariants(st):
+    """Invariants of the incremental lists (kernel.py block comment), checked by brute force."""
+    n, box, d = st.n, st.box, st.d
+    ref = st.ref[:, :3]
+    assert np.all(np.sum((st.xd[:, :3] - ref) ** 2, axis=1) <= 0.25 * st.skin**2 + 1e-12)
+    sep = ref[:, None, :] - ref[None, :, :]
+    shift = box * np.floor(sep / box + 0.5)
+    r = np.sqrt(np.sum((sep - shift) ** 2, axis=2))
+    np.fill_diagonal(r, np.inf)
+    dsum = 0.5 * (st.xd[:, 3][:, None] + st.xd[:, 3][None, :])
+    for i in range(n):
+        b = st.nbr[i, : st.nn[i]]
+        a = st.nba[i, : st.nna[i]]
+        assert len(set(b)) == len(b) and len(set(a)) == len(a)
+        fuzzy = np.abs(r[i] - st.rc) < 1e-9
+        assert set(b) ^ set(np.flatnonzero(r[i] < st.rc)) <= set(np.flatnonzero(fuzzy))  # B exact
+        np.testing.assert_array_equal(st.nsh[i, : st.nn[i]], shift[i, b])  # bitwise the same shifts
+        assert set(a) <= set(b)  # A within B ...
+        assert set(np.flatnonzero(r[i] < dsum[i] + st.skin - 1e-9)) <= set(a)  # ... and holds every A pair
+        np.testing.assert_array_equal(st.ash[i, : st.nna[i]], shift[i, a])
+        for j in a:
+            assert i in st.nba[j, : st.nna[j]]
+        for j in b:
+            assert i in st.nbr[j, : st.nn[j]]
+
+
+@pytest.mark.parametrize("d,phi,n", [(3, 0.58, 400), (2, 0.78, 400)])
+def test_cell_mode_lists_and_chain(d, phi, n):
+    """Cell-list mode (wrapped references, incremental refresh, list A grown on swaps): the
+    chain equals the numpy reference move for move, and the list invariants hold after runs
+    with swaps, small steps and steps far beyond the skin (image shifts change)."""
+    p = grow(n, d, phi, seed=3)
+    st = MCState.from_packing(p, seed=4)
+    assert st.ncell3[0] >= 3  # the cell path is the one under test
+    xd_ref = st.xd.copy()
+    rng = XoshiroPy(st.rng)
+    c_ref = np.zeros(5, np.int64)
+    st.run(4000, 0.06, 0.3)
+    run_moves_numpy(xd_ref, st.box, d, rng, 4000, 0.06, 0.3, c_ref)
+    np.testing.assert_array_equal(st.xd, xd_ref)
+    assert st.rng_state() == rng.s
+    for delta, sf in ((0.06, 0.5), (0.06, 1.0), (0.9, 0.1), (0.06, 0.2)):
+        st.run(20 * n, delta, sf)
+        _check_list_invariants(st)
+    assert st.counts[4] > 100 and st.counts[3] > 100
+    assert len(overlaps(st.packing())) == 0

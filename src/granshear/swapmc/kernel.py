@@ -15,7 +15,8 @@ Two Verlet lists with image shifts, kept *incrementally* (see the block comment 
 `init_lists`): list B with the uniform cutoff ``rc = D_max + skin`` (D_max = largest diameter
 present) for swap tests -- swaps move diameters around, and D_max is the largest contact
 distance any pair can ever have -- and the tighter list A with pair cutoffs (D_i + D_j)/2 +
-skin for displacement tests (refreshed for the two particles of every accepted swap). The
+skin for displacement tests (a superset: after an accepted swap the particle that grew gains its
+new pairs, the one that shrank keeps its entries; a particle's refresh makes its list exact). The
 accept/reject decision never depends on the lists (it is exact either way and computed with
 bitwise the same numbers as a minimum-image formula), so the Markov chain is the same for every
 skin, capacity and refresh history -- a property the tests check.
@@ -186,19 +187,35 @@ def build_list(xd, box, d, rc, nbr, nn, ref):
 # Incremental Verlet lists (NOTE: chosen over a global rebuild, which at phi = 0.55 and N = 1000
 # was needed every ~1.5 sweeps and cost ~5 sweeps of moves each time). Invariants:
 #   (a) every particle is within skin/2 of its reference position ref_i;
-#   (b) j is in i's list  <=>  |ref_i - ref_j| < rc  (min image; symmetric lists).
+#   (b) j is in i's list B  <=>  |ref_i - ref_j| < rc  (min image; symmetric lists);
+#   (c) A ⊆ B, symmetric, and j in A_i whenever |ref_i - ref_j| < (D_i + D_j)/2 + skin.
 # A pair absent from the lists therefore has r >= rc - skin = D_max, so no proposal or swap can
 # make it overlap. When a proposal would take i beyond skin/2 of ref_i, i alone is "refreshed":
 # ref_i := x_i, its list is recomputed from the cell list of references and the lists of its old
-# and new neighbours are edited. Cells (size >= rc) hold references, not positions.
+# and new neighbours are edited. Cells (size >= rc) hold references, not positions; ``ref``
+# (N, 9) keeps each reference unwrapped, wrapped into the box and its image counts, so the
+# cell scan needs no rounding. tests/test_swapmc.py checks (a)-(c) by brute force.
 
 
-@nb.njit(cache=True)
-def _cell_of(p0, p1, p2, box, ncell3, d):
+@nb.njit(inline="always", cache=True)
+def _set_ref(i, xd, ref, box):
+    """ref_i := x_i: columns 0-2 the unwrapped reference, 3-5 its image in [0, L], 6-8 the
+    image counts m (float integers), ref = wrapped + L m."""
+    for k in range(3):
+        x = xd[i, k]
+        m = math.floor(x / box[k])
+        ref[i, k] = x
+        ref[i, 3 + k] = x - box[k] * m
+        ref[i, 6 + k] = m
+
+
+@nb.njit(inline="always", cache=True)
+def _cell_of(i, ref, box, ncell3, d):
+    """Cell of the wrapped reference of i (columns 3-5 of ``ref``)."""
     nx, ny, nz = ncell3[0], ncell3[1], ncell3[2]
-    cx = int(math.floor(p0 / box[0] * nx)) % nx
-    cy = int(math.floor(p1 / box[1] * ny)) % ny
-    cz = (int(math.floor(p2 / box[2] * nz)) % nz) if d == 3 else 0
+    cx = min(int(ref[i, 3] / box[0] * nx), nx - 1)
+    cy = min(int(ref[i, 4] / box[1] * ny), ny - 1)
+    cz = min(int(ref[i, 5] / box[2] * nz), nz - 1) if d == 3 else 0
     return (cz * ny + cy) * nx + cx
 
 
@@ -230,33 +247,59 @@ def _collect(i, ref, box, d, rc2, ncell3, cmem, ccnt, out, osh):
                     osh[cnt, 2] = sz
                     cnt += 1
         return cnt
-    c = _cell_of(px, py, pz, box, ncell3, d)
+    # NOTE: cell mode works on the wrapped references: the image of a neighbour follows from
+    # the wrap of its cell index (cells >= rc, >= 3 per dimension), so no rounding per
+    # candidate (3.4x faster than minimum-image arithmetic on unwrapped references). The shift
+    # L (m_i - m_j + f) is the same float as L round((ref_i - ref_j) / L) for every listed pair.
+    c = _cell_of(i, ref, box, ncell3, d)
     cx = c % nx
     cy = (c // nx) % ny
     cz = c // (nx * ny)
+    wx, wy, wz = ref[i, 3], ref[i, 4], ref[i, 5]
+    mx, my, mz = ref[i, 6], ref[i, 7], ref[i, 8]
     zr = 1 if d == 3 else 0
     for oz in range(-zr, zr + 1):
+        kz = cz + oz
+        fz = 0.0
+        if kz < 0:
+            kz += nz
+            fz = -1.0
+        elif kz >= nz:
+            kz -= nz
+            fz = 1.0
         for oy in range(-1, 2):
+            ky = cy + oy
+            fy = 0.0
+            if ky < 0:
+                ky += ny
+                fy = -1.0
+            elif ky >= ny:
+                ky -= ny
+                fy = 1.0
             for ox in range(-1, 2):
-                cc = ((((cz + oz) % nz) * ny + (cy + oy) % ny) * nx + (cx + ox) % nx)
+                kx = cx + ox
+                fx = 0.0
+                if kx < 0:
+                    kx += nx
+                    fx = -1.0
+                elif kx >= nx:
+                    kx -= nx
+                    fx = 1.0
+                cc = (kz * ny + ky) * nx + kx
+                ox_ = fx * Lx
+                oy_ = fy * Ly
+                oz_ = fz * Lz
                 for q in range(ccnt[cc]):
                     j = cmem[cc, q]
-                    if j != i:
-                        dx = px - ref[j, 0]
-                        dy = py - ref[j, 1]
-                        dz = pz - ref[j, 2]
-                        sx = Lx * math.floor(dx * iLx + 0.5)
-                        sy = Ly * math.floor(dy * iLy + 0.5)
-                        sz = Lz * math.floor(dz * iLz + 0.5)
-                        dx -= sx
-                        dy -= sy
-                        dz -= sz
-                        if dx * dx + dy * dy + dz * dz < rc2:
-                            out[cnt] = j
-                            osh[cnt, 0] = sx
-                            osh[cnt, 1] = sy
-                            osh[cnt, 2] = sz
-                            cnt += 1
+                    dx = wx - ref[j, 3] - ox_
+                    dy = wy - ref[j, 4] - oy_
+                    dz = wz - ref[j, 5] - oz_
+                    if dx * dx + dy * dy + dz * dz < rc2 and j != i:
+                        out[cnt] = j
+                        osh[cnt, 0] = Lx * (mx - ref[j, 6] + fx)
+                        osh[cnt, 1] = Ly * (my - ref[j, 7] + fy)
+                        osh[cnt, 2] = Lz * (mz - ref[j, 8] + fz)
+                        cnt += 1
     return cnt
 
 
@@ -310,19 +353,53 @@ def _refresh_a(i, xd, skin, ref, nbr, nsh, nn, nba, ash, nna):
 
 
 @nb.njit(cache=True)
+def _grow_a(k, xd, skin, ref, nbr, nsh, nn, nba, ash, nna, mark):
+    """k's diameter grew: add to list A of k (and symmetric) the pairs of its list B now within
+    (D_k + D_j)/2 + skin that are missing. Entries already there stay (list A of k may so hold
+    pairs beyond their cutoff: a superset, harmless, made exact at k's next refresh).
+    ``mark`` all -1 on entry and exit. Returns False on overflow (re-initialise)."""
+    for q in range(nna[k]):
+        mark[nba[k, q]] = 1
+    capa = nba.shape[1]
+    Dk = xd[k, 3]
+    ok = True
+    for q in range(nn[k]):
+        j = nbr[k, q]
+        if mark[j] >= 0:
+            continue
+        c = 0.5 * (Dk + xd[j, 3]) + skin
+        dx = ref[k, 0] - ref[j, 0] - nsh[k, q, 0]
+        dy = ref[k, 1] - ref[j, 1] - nsh[k, q, 1]
+        dz = ref[k, 2] - ref[j, 2] - nsh[k, q, 2]
+        if dx * dx + dy * dy + dz * dz < c * c:
+            a, b = nna[k], nna[j]
+            if a >= capa or b >= capa:
+                ok = False
+                break
+            nba[k, a] = j
+            nba[j, b] = k
+            for t in range(3):
+                ash[k, a, t] = nsh[k, q, t]
+                ash[j, b, t] = -nsh[k, q, t]
+            nna[k] = a + 1
+            nna[j] = b + 1
+    for q in range(nna[k]):
+        mark[nba[k, q]] = -1
+    return ok
+
+
+@nb.njit(cache=True)
 def init_lists(xd, box, d, rc, skin, ncell3, cmem, ccnt, cell, slot, ref, nbr, nsh, nn, nba, ash, nna):
     """References := positions; fill the cell list of references, the lists B (uniform cutoff
     rc) and A (pair cutoff D_ij + skin) with their image shifts. Returns False if a capacity
     was too small (enlarge and call again)."""
     n = xd.shape[0]
     for i in range(n):
-        ref[i, 0] = xd[i, 0]
-        ref[i, 1] = xd[i, 1]
-        ref[i, 2] = xd[i, 2]
+        _set_ref(i, xd, ref, box)
     ccnt[:] = 0
     if ncell3[0] > 0:
         for i in range(n):
-            c = _cell_of(ref[i, 0], ref[i, 1], ref[i, 2], box, ncell3, d)
+            c = _cell_of(i, ref, box, ncell3, d)
             if ccnt[c] >= cmem.shape[1]:
                 return False
             cell[i] = c
@@ -368,16 +445,13 @@ def init_lists(xd, box, d, rc, skin, ncell3, cmem, ccnt, cell, slot, ref, nbr, n
 
 @nb.njit(cache=True)
 def _refresh(i, xd, box, d, rc, skin, ncell3, cmem, ccnt, cell, slot, ref, nbr, nsh, nn, nba, ash, nna,
-             tmp, tsh):
+             tmp, tsh, mark):
     """ref_i := x_i and recompute i's lists B and A (and i's entries in other lists).
-    Returns False on overflow (lists then inconsistent: re-initialise)."""
-    for q in range(nn[i]):
-        _drop(i, nbr, nsh, nn, nbr[i, q])
-    ref[i, 0] = xd[i, 0]
-    ref[i, 1] = xd[i, 1]
-    ref[i, 2] = xd[i, 2]
+    ``mark`` (N, int64) must be all -1 on entry and is left so. Returns False on overflow
+    (lists then inconsistent: re-initialise)."""
+    _set_ref(i, xd, ref, box)
     if ncell3[0] > 0:
-        c = _cell_of(ref[i, 0], ref[i, 1], ref[i, 2], box, ncell3, d)
+        c = _cell_of(i, ref, box, ncell3, d)
         c0 = cell[i]
         if c != c0:
             if ccnt[c] >= cmem.shape[1]:
@@ -394,19 +468,45 @@ def _refresh(i, xd, box, d, rc, skin, ncell3, cmem, ccnt, cell, slot, ref, nbr, 
     m = _collect(i, ref, box, d, rc * rc, ncell3, cmem, ccnt, tmp, tsh)
     cap = nbr.shape[1]
     if m > cap:
-        nn[i] = 0
         return False
+    # NOTE: only the lists of neighbours that enter or leave (or whose image shift changed,
+    # possible only for very large steps) are edited: most of them stay (2-3x cheaper than
+    # dropping and re-adding i everywhere)
+    for q in range(nn[i]):
+        mark[nbr[i, q]] = q
+    ok = True
     for q in range(m):
         j = tmp[q]
-        if nn[j] >= cap:
-            nn[i] = q
-            return False
-        nbr[i, q] = j
-        nbr[j, nn[j]] = i
+        r = mark[j]
+        if r >= 0:
+            mark[j] = -2  # stays
+            if (nsh[i, r, 0] != tsh[q, 0] or nsh[i, r, 1] != tsh[q, 1] or nsh[i, r, 2] != tsh[q, 2]):
+                for t in range(nn[j]):
+                    if nbr[j, t] == i:
+                        for k in range(3):
+                            nsh[j, t, k] = -tsh[q, k]
+                        break
+        else:  # enters
+            if nn[j] >= cap:
+                ok = False
+                break
+            nbr[j, nn[j]] = i
+            for k in range(3):
+                nsh[j, nn[j], k] = -tsh[q, k]
+            nn[j] += 1
+    for q in range(nn[i]):
+        j = nbr[i, q]
+        if mark[j] >= 0 and ok:  # leaves
+            _drop(i, nbr, nsh, nn, j)
+        mark[j] = -1
+    if not ok:
+        for q in range(m):
+            mark[tmp[q]] = -1
+        return False
+    for q in range(m):
+        nbr[i, q] = tmp[q]
         for k in range(3):
             nsh[i, q, k] = tsh[q, k]
-            nsh[j, nn[j], k] = -tsh[q, k]
-        nn[j] += 1
     nn[i] = m
     return _refresh_a(i, xd, skin, ref, nbr, nsh, nn, nba, ash, nna)
 
@@ -517,6 +617,7 @@ def run_moves(xd, box, d, rng, n_moves, delta, swap_fraction, skin, rc, ncell3, 
     half2 = 0.25 * skin * skin
     tmp = np.empty(n, np.int64)
     tsh = np.empty((n, 3))
+    mark = np.full(n, -1, np.int64)
     s0, s1, s2, s3 = rng[0], rng[1], rng[2], rng[3]
     dz = 0.0
     n_disp = 0
@@ -550,7 +651,7 @@ def run_moves(xd, box, d, rng, n_moves, delta, swap_fraction, skin, rc, ncell3, 
             if ex * ex + ey * ey + ez * ez > half2:
                 n_ref += 1
                 if not _refresh(i, xd, box, d, rc, skin, ncell3, cmem, ccnt, cell, slot, ref, nbr, nsh, nn,
-                                nba, ash, nna, tmp, tsh):
+                                nba, ash, nna, tmp, tsh, mark):
                     s0, s1, s2, s3 = r0, r1, r2, r3
                     status = 1
                     break
@@ -568,7 +669,7 @@ def run_moves(xd, box, d, rng, n_moves, delta, swap_fraction, skin, rc, ncell3, 
                 if not use_list:  # stepped further than skin/2: restore invariant (a)
                     n_ref += 1
                     if not _refresh(i, xd, box, d, rc, skin, ncell3, cmem, ccnt, cell, slot, ref, nbr, nsh,
-                                    nn, nba, ash, nna, tmp, tsh):
+                                    nn, nba, ash, nna, tmp, tsh, mark):
                         done += 1
                         status = 2
                         break
@@ -602,15 +703,20 @@ def run_moves(xd, box, d, rng, n_moves, delta, swap_fraction, skin, rc, ncell3, 
             k = i if Dj > Di else j  # receives the larger diameter
             other = j if k == i else i
             Dbig = Dj if k == i else Di
-            if not _clash_list(xd, k, xd[k, 0], xd[k, 1], xd[k, 2], Dbig, other, nbr, nsh, nn):
+            # NOTE: list A of k first: its near neighbours are where a clash is likely, so most
+            # rejected swaps (>90 % at phi = 0.55) stop early; an accepted one scans list B too
+            px, py, pz = xd[k, 0], xd[k, 1], xd[k, 2]
+            if not (_clash_list(xd, k, px, py, pz, Dbig, other, nba, ash, nna)
+                    or _clash_list(xd, k, px, py, pz, Dbig, other, nbr, nsh, nn)):
                 xd[i, 3] = Dj
                 xd[j, 3] = Di
                 n_sacc += 1
                 if restricted:
                     _swap_ranks(i, j, order, rank, glo, ghi)
-                # diameters changed: the pair cutoffs of i and j in list A changed
-                ok = _refresh_a(i, xd, skin, ref, nbr, nsh, nn, nba, ash, nna)
-                if not (ok and _refresh_a(j, xd, skin, ref, nbr, nsh, nn, nba, ash, nna)):
+                # the pair cutoffs of k in list A grew: add its new pairs. Those of the other
+                # particle shrank: its list stays a superset (harmless: decisions are exact)
+                # and is made exact at its next refresh
+                if not _grow_a(k, xd, skin, ref, nbr, nsh, nn, nba, ash, nna, mark):
                     done += 1
                     status = 2
                     break

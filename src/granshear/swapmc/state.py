@@ -14,7 +14,7 @@ __all__ = ["MCState", "DEFAULT_SKIN"]
 # NOTE: skin of the Verlet list in units of the mean diameter; benchmarks/bench_swapmc.py
 # measured moves/s against it (N = 1000, phi = 0.55): see docs/swapmc.md. The chain does not
 # depend on it (tests check this), only the speed does.
-DEFAULT_SKIN = 0.4
+DEFAULT_SKIN = 0.5
 
 
 class MCState:
@@ -95,7 +95,8 @@ class MCState:
                 f"{2 * self.dmax_all:.3f} (+ skin); use more particles (N = {self.n} here)")
         self.skin = min(skin, 0.98 * room)
         self.rc = self.dmax_all + self.skin
-        nc = np.floor(self.box / self.rc).astype(np.int64)
+        # NOTE: cells strictly wider than rc (margin against rounding in the cell index)
+        nc = np.floor(self.box / (self.rc * (1 + 1e-9))).astype(np.int64)
         if self.d == 2:
             nc[2] = 1
         if np.all(nc[: self.d] >= 3):
@@ -116,7 +117,7 @@ class MCState:
         self.cap_a = min(self.n - 1, int(0.8 * rho * vb) + 16)
         self.nn = np.zeros(self.n, np.int64)
         self.nna = np.zeros(self.n, np.int64)
-        self.ref = np.zeros((self.n, 3))
+        self.ref = np.zeros((self.n, 9))  # unwrapped reference, wrapped image, image counts
         self.ccnt = np.zeros(ncell, np.int64)
         self.cell = np.zeros(self.n, np.int64)
         self.slot = np.zeros(self.n, np.int64)
