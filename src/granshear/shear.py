@@ -322,6 +322,34 @@ class _Recorder:
             self.writer.flush(**kw)
 
 
+def _stored_run(store, run, run_params, packing, resume, overwrite):
+    """The store of a runner and its run: (Store, attrs of an existing run to continue or None
+    when it is to be created, overwrite). Refuses a run started with other parameters or from
+    another packing, and an existing run without resume/overwrite."""
+    from .store import Store
+
+    st = store if isinstance(store, Store) else Store(store)
+    if not run:
+        raise ValueError("run (the name of the run in the store) is required when store is given")
+    if st.has_run(run) and not overwrite and "initial" not in st.run_packings(run):
+        overwrite = True  # killed between creating the run and storing its start: nothing to keep
+    if not st.has_run(run) or overwrite:
+        return st, None, overwrite
+    attrs = st.run_attrs(run)
+    if not resume:
+        raise FileExistsError(f"{st.path}: run '{run}' exists; pass resume=True to continue it or "
+                              "overwrite=True to replace it")
+    old, new = attrs["params"], _jsonable(run_params)
+    if old != new:
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        raise ValueError(f"{st.path}: run '{run}' was started with other parameters (differ: {diff}); "
+                         "use another run name or overwrite=True")
+    init = st.read_run_packing(run, "initial")
+    if init.n != packing.n or not np.allclose(init.positions, packing.positions, atol=1e-12):
+        raise ValueError(f"{st.path}: run '{run}' was started from a different packing")
+    return st, attrs, overwrite
+
+
 def _run_path(packing, waypoints, step, *, kind, k_v, pair, minimizer, fire, store, run, snapshot_strains,
               snapshot_every, resume, overwrite, observers, progress, flush_every, flush_seconds, relax_initial,
               halt_energy_per_particle=-1.0, eq_factor=10.0, log_path=None, stop_when=None, extra_params=None):
@@ -348,26 +376,8 @@ def _run_path(packing, waypoints, step, *, kind, k_v, pair, minimizer, fire, sto
     resumed = -1
     initial = packing
     if store is not None:
-        from .store import Store
-
-        st_obj = store if isinstance(store, Store) else Store(store)
-        if not run:
-            raise ValueError("run (the name of the run in the store) is required when store is given")
-        if st_obj.has_run(run) and not overwrite and "initial" not in st_obj.run_packings(run):
-            overwrite = True  # killed between creating the run and storing its start: nothing to keep
-        if st_obj.has_run(run) and not overwrite:
-            attrs = st_obj.run_attrs(run)
-            if not resume:
-                raise FileExistsError(f"{st_obj.path}: run '{run}' exists; pass resume=True to continue it or "
-                                      "overwrite=True to replace it")
-            old = attrs["params"]
-            if old != _jsonable(run_params):
-                diff = sorted(k for k in set(old) | set(run_params) if old.get(k) != _jsonable(run_params).get(k))
-                raise ValueError(f"{st_obj.path}: run '{run}' was started with other parameters (differ: {diff}); "
-                                 "use another run name or overwrite=True")
-            init = st_obj.read_run_packing(run, "initial")
-            if init.n != packing.n or not np.allclose(init.positions, packing.positions, atol=1e-12):
-                raise ValueError(f"{st_obj.path}: run '{run}' was started from a different packing")
+        st_obj, attrs, overwrite = _stored_run(store, run, run_params, packing, resume, overwrite)
+        if attrs is not None:
             if attrs.get("complete"):
                 return _result_from_store(st_obj, run, kind, -1)
             last = int(attrs["last_complete_step"])
@@ -738,26 +748,8 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
     st = None
     start_pk, resumed, log0 = packing, -1, None
     if store is not None:
-        from .store import Store
-
-        st = store if isinstance(store, Store) else Store(store)
-        if not run:
-            raise ValueError("run (the name of the run in the store) is required when store is given")
-        if st.has_run(run) and not overwrite and "initial" not in st.run_packings(run):
-            overwrite = True  # killed between creating the run and storing its start: nothing to keep
-        if st.has_run(run) and not overwrite:
-            attrs = st.run_attrs(run)
-            if not resume:
-                raise FileExistsError(f"{st.path}: run '{run}' exists; pass resume=True to continue it or "
-                                      "overwrite=True to replace it")
-            old = attrs["params"]
-            if old != _jsonable(rp):
-                diff = sorted(k for k in rp if old.get(k) != _jsonable(rp).get(k))
-                raise ValueError(f"{st.path}: run '{run}' was started with other parameters (differ: {diff}); "
-                                 "use another run name or overwrite=True")
-            init = st.read_run_packing(run, "initial")
-            if init.n != packing.n or not np.allclose(init.positions, packing.positions, atol=1e-12):
-                raise ValueError(f"{st.path}: run '{run}' was started from a different packing")
+        st, attrs, overwrite = _stored_run(store, run, rp, packing, resume, overwrite)
+        if attrs is not None:
             if attrs.get("complete"):
                 return _decompression_from_store(st, run, -1)
             last = int(attrs["last_complete_step"])
