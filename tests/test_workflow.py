@@ -34,6 +34,14 @@ def test_params_stored_and_rerun_with_other_params_refused(tmp_path):
     prepare_out(tmp_path / "o", dict(n=64, preset="small"))  # same: fine
     with pytest.raises(SystemExit, match="other parameters"):
         prepare_out(tmp_path / "o", dict(n=65, preset="small"))
+    # the sample count may change (whole samples added or left out); params.json records it
+    prepare_out(tmp_path / "o", dict(n=64, preset="small", samples=3))
+    prepare_out(tmp_path / "o", dict(n=64, preset="small", samples=2))
+    stored = json.loads((out / "params.json").read_text())
+    assert stored["params"]["samples"] == 2 and stored["count_changes"][-1] == {"samples": [3, 2]}
+    with pytest.raises(SystemExit, match="other parameters.*'n'"):
+        prepare_out(tmp_path / "o", dict(n=65, preset="small", samples=2))
+    assert json.loads((out / "params.json").read_text())["params"]["n"] == 64  # nothing lost
     rep = write_report(out, "T", {"n": 64}, [("A", "text", [], [dict(a=1.0, b="x")])])
     assert "| a | b |" in rep.read_text()
 

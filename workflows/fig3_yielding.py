@@ -11,7 +11,7 @@ Presets (--preset; override any key with --set KEY=VALUE or --config FILE.toml):
   small : N = 64, 2 samples x 3 phi_g x 2 P0, coarse strain step, compression to P0 in steps of
           1e-4 (paper 1e-5: 3000 minimisations to reach P0 = 10) -- shows the pipeline
   demo  : N = 256, 3 samples x 3 phi_g x 2 P0, d_eps = 2e-3 (~20 min on 2 cores): the README's run
-  local : N = 500, 8 samples per phi_g, phi_g = 0.60 ... 0.64, P0 = 1e-2 and 10, d_eps = 2e-3:
+  local : N = 500, 6 samples per phi_g, phi_g = 0.60 ... 0.64, P0 = 1e-2 and 10, d_eps = 2e-3:
           sized for one 2-core machine in about 2 hours (N = 1000 would need ~13 core-hours)
   paper : N = 8000, 96 samples per phi_g, d_eps = 1e-4 (the paper's Fig. 3): a cluster job
 
@@ -41,8 +41,9 @@ PRESETS = {
                  max_strain=0.2, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
                  dphi_p=1e-4, tol=1e-11),
     # local: N = 1000 (the example) costs ~13 core-hours with the measured cost model, so the
-    # 2-hour preset uses N = 500 and d_eps = 2e-3
-    "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8, sweeps=300000,
+    # 2-hour preset uses N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one
+    # N = 500 sample at P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS)
+    "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000,
                   swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-4, tol=1e-11),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,

@@ -66,19 +66,29 @@ def _checked(new: dict, known: dict, where: str) -> dict:
     return new
 
 
-def prepare_out(out, params: dict) -> Path:
+def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:
     """Create the output folder and store params.json (with provenance); a re-run with other
-    parameters into the same folder is refused (finished samples would not match)."""
+    parameters into the same folder is refused (finished samples would not match), except for
+    ``count_keys`` (how many samples: changing them adds or leaves out whole samples, each of
+    which is made with the same per-sample parameters); params.json then records the new value."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     pf = out / "params.json"
     clean = to_jsonable(params)
     if pf.exists():
-        old = json.loads(pf.read_text()).get("params", {})
+        stored = json.loads(pf.read_text())
+        old = stored.get("params", {})
         diff = {k: (old.get(k), v) for k, v in clean.items() if old.get(k) != v and k != "preset"}
-        if diff:
-            raise SystemExit(f"error: {out} holds results made with other parameters {diff}; "
+        hard = {k: v for k, v in diff.items() if k not in count_keys}
+        if hard:
+            raise SystemExit(f"error: {out} holds results made with other parameters {hard}; "
                              "use another --out (finished samples are reused only for identical parameters)")
+        if diff:
+            stored["params"] = {**old, **{k: clean[k] for k in diff}}
+            stored.setdefault("count_changes", []).append({k: list(v) for k, v in diff.items()})
+            tmp = pf.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(stored, indent=1))
+            tmp.replace(pf)
     else:
         pf.write_text(json.dumps(dict(params=clean, provenance=provenance(params=clean)), indent=1))
     return out
