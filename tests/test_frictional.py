@@ -269,3 +269,97 @@ def test_sessions_share_the_instance_setup(tmp_path):
             assert s.pressure() > 0 and abs(s.phi() - pk.phi) < 1e-12
         assert not tmp.exists() and s.lmp is None
         assert ("granular" in log.read_text()) == (cls is FrictionalSession)
+
+
+# ---------------------------------------------------------------------- checkpoints and resume
+def test_checkpoint_restores_the_tangential_histories():
+    """A LAMMPS restart (`FrictionalSession.checkpoint`) carries the contact histories: AQS
+    continued from it equals the uninterrupted AQS to round-off (measured 3e-12 in sigma),
+    while a fresh session from the same positions (histories lost) differs at O(1) (measured
+    2.1 in sigma at P ~ 15, N = 24)."""
+    from granshear.frictional.protocols import aqs
+
+    rp = RelaxParams(max_steps=200_000)
+    with FrictionalSession(frictional_packing(24, 0.80, seed=0)) as s:
+        s.relax(rp)
+        aqs(s, 0.01, 2e-3, rp)
+        blob, pk = s.checkpoint(), s.packing()
+        p_before = s.pressure()
+        ref = aqs(s, 0.02, 2e-3, rp)
+    assert pk.info["strain"] == pytest.approx(0.01) and len(blob) > 1000
+    with FrictionalSession(pk, restart=blob) as s2:
+        assert s2.strain == pytest.approx(0.01)
+        s2._evaluate()
+        assert s2.pressure() == pytest.approx(p_before, rel=1e-12)
+        res = aqs(s2, 0.02, 2e-3, rp)
+    np.testing.assert_allclose(res["strain"], ref["strain"], atol=1e-15)
+    np.testing.assert_allclose(res["stress"], ref["stress"], rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(res["pressure"], ref["pressure"], rtol=1e-9)
+    with FrictionalSession(pk) as s3:
+        lost = aqs(s3, 0.02, 2e-3, rp)
+    assert np.abs(lost["stress"][1:] - ref["stress"][1:]).max() > 0.1
+    bad = Packing(positions=pk.positions + 0.1, diameters=pk.diameters, box=pk.box, tilt=pk.tilt, d=2, info=pk.info)
+    with pytest.raises(ValueError, match="different states"):
+        FrictionalSession(bad, restart=blob)
+
+
+class _Kill(Exception):
+    pass
+
+
+def _killer(after):
+    seen = []
+
+    def obs(st):
+        seen.append(st)
+        if after is not None and len(seen) >= after:
+            raise _Kill()
+    return obs, seen
+
+
+@pytest.mark.parametrize("kill_at", ["anneal", "aqs"])
+def test_killed_pipeline_resumes_to_the_same_curve(tmp_path, kill_at):
+    """N = 16 at P0 = 1 (stays jammed: an unjammed state is fixed only to the force tolerance),
+    2 cycles, 12 AQS steps (fine 1e-3 steps to 0.004, then 2e-3). A run killed in
+    the second annealing cycle (or after 7 AQS steps, checkpoints every 3) and restarted on the
+    same store skips the finished stages (the observers see only the steps it computes) and
+    ends with the uninterrupted run's curve: strains exactly, stress and pressure within 1e-9
+    relative."""
+    from granshear.frictional.protocols import preset, prepare_and_shear
+    from granshear.store import Store
+
+    pr = preset("small", n=16, cycles=2, strain_max=0.004, anneal_step=2e-3, max_strain=0.02, shear_step=2e-3,
+                fine_step=1e-3, fine_strain=0.004, p0=1.0, dphi=5e-3, decompress_dphi=2e-3,
+                relax=RelaxParams(max_steps=200_000))
+    np.testing.assert_allclose(pr.aqs_strains(), [0, 1e-3, 2e-3, 3e-3, 4e-3, 6e-3, 8e-3, 0.01, 0.012, 0.014,
+                                                  0.016, 0.018, 0.02], atol=1e-15)
+    obs, seen = _killer(None)
+    ref = prepare_and_shear(pr, seed=3, store=tmp_path / "ref.h5", run="r", observers=[obs])
+    n_comp, n_cyc = len(ref["stages"]["compress"]["step"]) - 1, 8   # observers: not the initial relaxation
+    assert len(seen) == n_comp + 2 * n_cyc + 12 and ref["resumed_from"] is None
+    path = tmp_path / "k.h5"
+    after = n_comp + n_cyc + 3 if kill_at == "anneal" else n_comp + 2 * n_cyc + 7
+    obs, seen = _killer(after)
+    with pytest.raises(_Kill):
+        prepare_and_shear(pr, seed=3, store=path, run="r", observers=[obs], checkpoint_every=3)
+    a = Store(path).run_attrs("r")
+    assert not a["complete"]
+    obs2, seen2 = _killer(None)
+    out = prepare_and_shear(pr, seed=3, store=path, run="r", observers=[obs2], checkpoint_every=3)
+    if kill_at == "anneal":   # restarts at the second cycle
+        assert out["resumed_from"]["stage"] == 1 and len(seen2) == n_cyc + 12
+    else:                     # checkpoints after rows 0-3 and 4-6: restarts at AQS step 7
+        assert out["resumed_from"] == dict(stage=4, aqs_step=6) and len(seen2) == 12 - 6
+    log, lr = Store(path).read_log("r"), ref["log"]
+    np.testing.assert_allclose(log["strain"], lr["strain"], atol=1e-15)
+    np.testing.assert_allclose(log["stress"], lr["stress"], rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(log["pressure"], lr["pressure"], rtol=1e-9)
+    assert log["pressure"].min() > 0.1                                   # jammed throughout
+    np.testing.assert_allclose(out["stages"]["anneal"]["stress"], ref["stages"]["anneal"]["stress"], rtol=1e-9,
+                               atol=1e-10)
+    assert out["result"]["phi_J"] == ref["result"]["phi_J"] and Store(path).run_attrs("r")["complete"]
+    again = prepare_and_shear(pr, seed=3, store=path, run="r", observers=[obs2])   # complete: as stored
+    assert len(seen2) == (n_cyc + 12 if kill_at == "anneal" else 6)
+    np.testing.assert_array_equal(again["log"]["stress"], log["stress"])
+    with pytest.raises(ValueError, match="other parameters"):
+        prepare_and_shear(preset("small", n=16, cycles=3), seed=3, store=path, run="r")

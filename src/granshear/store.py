@@ -201,9 +201,11 @@ class Store:
             g.attrs["result"] = "{}"
 
     def append_log(self, name: str, rows: dict, snapshots: Optional[dict] = None,
-                   result: Optional[dict] = None, complete: Optional[bool] = None):
-        """Append per-step rows (dict column -> 1D array, equal lengths) and optional snapshot
-        packings in one transaction; updates ``last_complete_step``."""
+                   result: Optional[dict] = None, complete: Optional[bool] = None,
+                   arrays: Optional[dict] = None):
+        """Append per-step rows (dict column -> 1D array, equal lengths), optional snapshot
+        packings and optional run arrays (replacing same-named ones: a checkpoint) in one
+        transaction; updates ``last_complete_step``."""
         with self.transaction() as f:
             g = f[f"runs/{name}"]
             lg = g.require_group("log")
@@ -231,6 +233,11 @@ class Store:
                 if label in sg:
                     del sg[label]
                 self._put_packing(sg.create_group(label), p)
+            for k, v in (arrays or {}).items():
+                ag = g.require_group("arrays")
+                if k in ag:
+                    del ag[k]
+                ag.create_dataset(k, data=np.asarray(v))
             if result is not None:
                 g.attrs["result"] = _json(result)
             if complete is not None:

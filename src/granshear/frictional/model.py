@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -240,10 +241,16 @@ class FrictionalSession(LammpsSession):
     Reuses `LammpsSession`'s array access (positions, box, packing, pressure, stress: sigma =
     -pxy). The tangential contact history lives in LAMMPS (fix NEIGH_HISTORY) for the lifetime
     of the session: run a whole protocol in one session, a `Packing` does not carry it.
+
+    Checkpoints: `checkpoint()` returns the whole state (a LAMMPS binary restart: positions,
+    velocities, omegas, box, tilt and every contact's tangential history) as bytes;
+    ``FrictionalSession(packing, restart=blob)`` continues from it, ``packing`` (the same state
+    as a `Packing`, e.g. `packing()` taken with the checkpoint) supplies the diameters, info
+    and strain and is checked against the restart's positions.
     """
 
     def __init__(self, packing: Packing, model: Optional[FrictionalModel] = None, log=None, skin: float = 0.3,
-                 templates=None, workdir=None):
+                 templates=None, workdir=None, restart=None):
         if not isinstance(packing, Packing):
             raise TypeError(f"packing must be a granshear.Packing, got {type(packing).__name__}")
         if packing.d != 2:
@@ -253,14 +260,46 @@ class FrictionalSession(LammpsSession):
         self.pair, self.d, self.n = "granular", 2, packing.n
         wd = self._start_instance(packing, log=log, templates=templates, workdir=workdir, prefix="granshear_fric_")
         self.types, self.species = species_of(packing.diameters, max_types=10**9)
-        data = wd / "packing.data"
-        write_data_file(packing, data, types=self.types)
+        data, rfile = wd / "packing.data", wd / "checkpoint.restart"
+        if restart is None:
+            write_data_file(packing, data, types=self.types)
+        else:
+            rfile.write_bytes(bytes(restart))
         self.dt = self.model.default_dt()
         m = self.model
         self.run_template("frictional_setup.lmp", data_file=data, kn=m.kn, zn=m.zeta_n, kt=m.kt,
-                          xt=m.zeta_t_ratio, mu=m.mu, dlarge=float(packing.diameters.max()), skin=skin, dt=self.dt)
+                          xt=m.zeta_t_ratio, mu=m.mu, dlarge=float(packing.diameters.max()), skin=skin, dt=self.dt,
+                          from_restart=int(restart is not None), restart_file=rfile)
         self.info = dict(packing.info)
         self.strain = float(packing.info.get("strain", packing.strain)) if isinstance(packing.info, dict) else 0.0
+        if restart is not None:
+            self._check_restart(packing)
+
+    def _check_restart(self, packing: Packing):
+        nlocal = self.lmp.extract_global("nlocal")
+        if nlocal != packing.n:
+            raise ValueError(f"the restart holds {nlocal} grains, the packing {packing.n}")
+        L, tilt = self.box()
+        d = self.positions() - packing.positions
+        d -= np.round(d[:, 1:2] / L[1]) * np.array([tilt[0], L[1]])
+        d[:, 0] -= np.round(d[:, 0] / L[0]) * L[0]
+        if (not np.allclose(L, packing.box, rtol=1e-12) or abs(tilt[0] - packing.tilt[0]) > 1e-9 * L[1]
+                or np.abs(d).max() > 1e-9 * L.max()):
+            raise ValueError("the restart and the packing given with it are different states (box, tilt or "
+                             "positions differ): pass the packing stored with the checkpoint")
+        if not np.allclose(np.sort(self._by_id_1d("radius") * 2), np.sort(packing.diameters), rtol=1e-12):
+            raise ValueError("the restart and the packing have different diameters")
+
+    def checkpoint(self) -> bytes:
+        """The whole state as bytes (a LAMMPS binary restart; tangential histories included).
+        NOTE: write_restart re-initialises LAMMPS and rewraps the grains into the box; the
+        forces of the same state then differ by round-off (measured 3e-12 at N = 24)."""
+        path = Path(self._tmp.name) / "write.restart"
+        self.command(f"write_restart {path}")
+        blob = path.read_bytes()
+        path.unlink()
+        self._evaluate()  # write_restart re-initialised LAMMPS: make computes current again
+        return blob
 
     # -- arrays
     def torques(self) -> np.ndarray:
@@ -376,6 +415,14 @@ class FrictionalSession(LammpsSession):
         finally:
             lmp.command("unfix gs_nve")
         return nz
+
+    def set_friction(self, mu: float):
+        """Change mu_f for the following steps (the contact histories are kept; a spring longer
+        than the new cap is cut to it at the next force evaluation, LAMMPS' slip rule)."""
+        self.model = FrictionalModel(**{**self.model.__dict__, "mu": float(mu)}).validate()
+        m = self.model
+        self.command(f"pair_coeff * * hooke {m.kn!r} {m.zeta_n!r} tangential linear_history {m.kt!r} "
+                     f"{m.zeta_t_ratio!r} {m.mu!r} damping velocity")
 
     # -- deformations
     def set_phi(self, phi: float):

@@ -128,6 +128,7 @@ def aqs(s: FrictionalSession, max_strain: float, step: float = 1e-4, relax: Opti
     1e-4); the first row is the initial state. Returns the log columns."""
     path = strain_path([s.strain, max_strain], step)
     t0 = time.perf_counter()
+    s._evaluate()  # computes current also in a fresh session
     steps = [_measure(s, 0, None, t0)]
     for st in iter_strain_path(s, path[1:], relax, affine_history=affine_history):
         steps.append(st)
@@ -222,11 +223,27 @@ class FrictionalProtocol:
     affine_history: bool = True
     model: FrictionalModel = field(default_factory=FrictionalModel)
     relax: RelaxParams = field(default_factory=RelaxParams)
+    # granshear additions (None / 0: the paper's protocol)
+    mu_prepare: Optional[float] = None     # mu_f during the compression only (None: model.mu)
+    fine_step: Optional[float] = None      # AQS step up to fine_strain (None: shear_step throughout)
+    fine_strain: float = 0.0
 
     def as_dict(self):
         d = asdict(self)
         d["model"] = self.model.as_dict()
         return d
+
+    def aqs_strains(self, start: float = 0.0) -> np.ndarray:
+        """The AQS strain path from ``start``: steps ``fine_step`` up to ``start + fine_strain``,
+        then ``shear_step`` to ``max_strain`` (`granshear.shear.strain_path`: no accumulated
+        round-off, so a resumed run visits the same strains)."""
+        if self.fine_step is None or self.fine_strain <= 0:
+            return strain_path([start, self.max_strain], self.shear_step)
+        mid = start + self.fine_strain
+        if not start < mid < self.max_strain:
+            raise ValueError(f"fine_strain {self.fine_strain} must end before max_strain {self.max_strain}")
+        return np.concatenate([strain_path([start, mid], self.fine_step),
+                               strain_path([mid, self.max_strain], self.shear_step)[1:]])
 
 
 PRESETS = {
@@ -248,59 +265,4 @@ def preset(name: str, **overrides) -> FrictionalProtocol:
     return replace(PRESETS[name], **overrides)
 
 
-def prepare_and_shear(protocol: FrictionalProtocol, seed: int = 0, store=None, run: Optional[str] = None,
-                      overwrite: bool = False, progress: bool = False, log_path=None) -> dict:
-    """The whole SM S8 pipeline for one sample in one session: random packing at phi_start ->
-    compression to phi_compress (phi_J recorded) -> ``cycles`` shear cycles -> decompression to
-    P0 -> AQS shear to max_strain. With ``store``/``run`` writes a run of kind
-    "frictional_aqs" (log = the AQS curve in `LOG_COLUMNS`; arrays = the other stages' logs;
-    packings initial/annealed/final; result = phi_J, phi_j after annealing, P0, timings).
-    Returns dict(log, stages, result, packing)."""
-    pr = protocol
-    t_all = time.perf_counter()
-    st_obj = None
-    if store is not None:
-        from ..store import Store
-
-        st_obj = store if isinstance(store, Store) else Store(store)
-        if not run:
-            raise ValueError("run (the name of the run in the store) is required when store is given")
-        params = dict(pr.as_dict(), seed=int(seed))
-        st_obj.create_run(run, "frictional_aqs", params, overwrite=overwrite, provenance_=provenance(params=params))
-    start = frictional_packing(pr.n, pr.phi_start, seed=seed, size_ratio=pr.size_ratio)
-    timings = {}
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(desc="frictional", unit="step", leave=False)
-    obs = [] if bar is None else [lambda st: (bar.update(1), bar.set_postfix(phi=f"{st.phi:.4f}", eps=f"{st.strain:.4f}"))]
-    with FrictionalSession(start, model=pr.model, log=log_path) as s:
-        t = time.perf_counter()
-        comp = compress(s, pr.phi_compress, pr.dphi, pr.relax, observers=obs)
-        timings["compress"] = time.perf_counter() - t
-        phi_J = jamming_fraction(comp)
-        t = time.perf_counter()
-        ann = cyclic_anneal(s, pr.cycles, pr.strain_max, pr.anneal_step, pr.relax, pr.affine_history, observers=obs)
-        timings["anneal"] = time.perf_counter() - t
-        t = time.perf_counter()
-        dec = decompress_to_pressure(s, pr.p0, pr.decompress_dphi, pr.p0_rtol, pr.relax)
-        timings["decompress"] = time.perf_counter() - t
-        annealed = s.packing(stage="frictional_annealed", phi_J=phi_J)
-        phi0, p_start = s.phi(), s.pressure()
-        t = time.perf_counter()
-        curve = aqs(s, pr.max_strain, pr.shear_step, pr.relax, pr.affine_history, observers=obs)
-        timings["aqs"] = time.perf_counter() - t
-        final = s.packing(stage="frictional_sheared")
-    if bar is not None:
-        bar.close()
-    result = dict(phi_J=phi_J, phi0=phi0, pressure0=p_start, n=pr.n, seed=int(seed), cycles=pr.cycles,
-                  md_steps_total=int(sum(np.sum(x["md_steps"]) for x in (comp, ann, dec, curve))),
-                  timings=timings, wall_time=time.perf_counter() - t_all)
-    stages = dict(compress=comp, anneal=ann, decompress=dec)
-    if st_obj is not None:
-        rows = {k: curve[k] for k in LOG_COLUMNS}
-        st_obj.append_log(run, rows, snapshots={"initial": start, "annealed": annealed, "final": final})
-        arrays = {f"{st}_{k}": v for st, lg in stages.items() for k, v in lg.items()}
-        st_obj.finish_run(run, result, arrays=arrays)
-    return dict(log=curve, stages=stages, result=result, packing=final, annealed=annealed)
+from .pipeline import prepare_and_shear  # noqa: E402  (the store-backed, resumable chain; imports this module)
