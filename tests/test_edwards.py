@@ -152,7 +152,7 @@ def test_ensemble_table_with_theory(tmp_path):
                        csv_path=tmp_path / "table.csv", png_path=tmp_path / "table.png")
     for row in t.rows:
         nu, nu_window = truth[row["group"]]
-        assert row["n_samples"] == 4 and row["n_phi_j"] == 5
+        assert row["n_samples"] == 4 and row["n_phi_j"] == 5 and row["error_method"] == "bootstrap"
         assert abs(nu_window - nu) < 0.06
         assert abs(row["nu"] - nu_window) < 3 * row["nu_err"]
         assert 0 < row["eps_Y"] < row["eps_b_mean"] + 0.05 and row["eps_Y_err"] > 0
@@ -189,3 +189,109 @@ def test_cli_analyse(tmp_path, capsys):
     assert abs(out["sum_error"]) < 1e-9 and (tmp_path / "v.csv").read_text().startswith("index,diameter,volume")
     assert main(["analyse", "fit", f"{st.path}"]) == 2  # clear error, no traceback
     assert "STORE.h5:RUN" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- the table is GroupAnalysis per group
+_GROUP_COLUMNS = (("nu", "nu"), ("nu_err", "nu_err"), ("eps_Y", "eps_Y"), ("eps_Y_err", "eps_Y_err"),
+                  ("sigma_Y", "sigma_Y"), ("sigma_Y_err", "sigma_Y_err"), ("eps_b_mean", "eps_b"),
+                  ("eps_b_sem", "eps_b_err"), ("n_samples", "n_samples"))
+
+
+@pytest.mark.parametrize("error", ["bootstrap", "jackknife"])
+def test_ensemble_table_equals_group_analysis(tmp_path, error):
+    """ensemble_table's per-group numbers are GroupAnalysis' for the same curves, for both error
+    methods (bootstrap the default), and error_method / yield_method are columns."""
+    from granshear.analysis import GroupAnalysis
+
+    st, _ = _synthetic_store(tmp_path / "ens.h5", np.random.default_rng(5))
+    kw = {} if error == "bootstrap" else {"error": error}
+    t = ensemble_table(st, edwards=False, degree=6, csv_path=tmp_path / "t.csv", **kw)
+    assert len(t.rows) == 2
+    for row in t.rows:
+        g = row["group"]
+        curves = []
+        for k in range(4):
+            L = st.read_log(f"{g}_s{k}")
+            curves.append((L["strain"], L["stress"]))
+        ga = GroupAnalysis(degree=6, error=error).compute(curves)
+        for col, attr in _GROUP_COLUMNS:
+            assert row[col] == getattr(ga, attr), (g, col)
+        assert np.isfinite(row["eps_Y_err"]) and row["nu_err"] > 0
+        assert row["error_method"] == ga.error_method == error and row["yield_method"] == ga.yield_method == "fit"
+    head = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
+    assert head[:5] == ["group", "phi_g", "n_samples", "nu", "nu_err"] and head[-2:] == ["error_method", "yield_method"]
+
+
+def _tiny_store(path):
+    """One group of 3 noiseless curves on one grid, each with its own exponent and peak strain."""
+    st = Store(path)
+    eps = np.arange(0, 301) * 1e-3
+    curves = []
+    for k, (nu, b) in enumerate(((1.6, 0.15), (1.9, 0.17), (2.3, 0.13))):
+        s = eps**nu * np.exp(-(eps / b) ** 6)
+        curves.append((eps, s))
+        st.create_run(f"tiny_s{k}", "aqs", {"phi_g": 0.6})
+        st.append_log(f"tiny_s{k}", {"strain": eps, "stress": s})
+        st.finish_run(f"tiny_s{k}", {"n_steps": eps.size})
+    return st, curves
+
+
+def test_ensemble_table_jackknife_by_hand(tmp_path):
+    """error='jackknife' equals a hand-made leave-one-out: the mean of the other two curves, the
+    nu fit and the yield point of each, sqrt((n-1)/n sum (v_i - v_mean)^2); nu_err = max(that,
+    the fit's standard error of the full average)."""
+    from granshear.analysis import yield_point
+
+    st, curves = _tiny_store(tmp_path / "tiny.h5")
+    eps = curves[0][0]
+    Y = np.array([s for _, s in curves])
+    full = Y.mean(axis=0)
+    loo = [(Y.sum(axis=0) - Y[i]) / 2 for i in range(3)]
+
+    def jk(v):
+        v = np.asarray(v)
+        return np.sqrt(2 / 3 * np.sum((v - v.mean()) ** 2))
+
+    nus = [fit_nonlinear_exponent(eps, y).nu for y in loo]
+    yps = [yield_point(eps, y, degree=6, n_boot=0) for y in loo]
+    f = fit_nonlinear_exponent(eps, full)
+    y0 = yield_point(eps, full, degree=6, n_boot=0)
+    assert jk(nus) > 10 * f.nu_err  # the spread over samples, not the fit, sets the error here
+    (row,) = ensemble_table(st, edwards=False, degree=6, error="jackknife").rows
+    assert row["error_method"] == "jackknife" and row["n_samples"] == 3
+    assert row["nu"] == pytest.approx(f.nu, rel=1e-12)
+    assert row["nu_err"] == pytest.approx(max(jk(nus), f.nu_err), rel=1e-10)
+    assert row["eps_Y"] == pytest.approx(y0.eps_Y, rel=1e-12)
+    assert row["eps_Y_err"] == pytest.approx(jk([y.eps_Y for y in yps]), rel=1e-10)
+    assert row["sigma_Y_err"] == pytest.approx(jk([y.sigma_Y for y in yps]), rel=1e-10)
+    b = [e[np.argmax(-np.diff(s))] for e, s in curves]  # strain before the largest drop
+    assert row["eps_b_mean"] == pytest.approx(np.mean(b)) and row["eps_b_sem"] == pytest.approx(np.std(b, ddof=1) / np.sqrt(3))
+    # the default (bootstrap) is another estimate of the same spread
+    (rb,) = ensemble_table(st, edwards=False, degree=6).rows
+    assert rb["error_method"] == "bootstrap" and rb["nu"] == row["nu"] and rb["nu_err"] != row["nu_err"]
+    assert 0.3 < rb["nu_err"] / row["nu_err"] < 3
+
+
+def test_cli_analyse_table_error_option(tmp_path, capsys):
+    import json
+
+    from granshear import cli_analysis
+    from granshear.analysis.group import DEFAULT_ERROR, ERROR_METHODS
+    from granshear.cli import main
+
+    assert cli_analysis.ERROR_METHODS == ERROR_METHODS and cli_analysis.DEFAULT_ERROR == DEFAULT_ERROR
+    st, _ = _tiny_store(tmp_path / "tiny.h5")
+    for error in ("jackknife", "bootstrap"):
+        csv_path = tmp_path / f"{error}.csv"
+        assert main(["analyse", "table", str(st.path), "--no-edwards", "--error", error, "--csv", str(csv_path)]) == 0
+        out = capsys.readouterr().out
+        (got,) = json.loads(out[: out.rindex("]") + 1])
+        (want,) = ensemble_table(st, edwards=False, error=error).rows
+        assert got["error_method"] == error
+        for k in ("nu", "nu_err", "eps_Y", "eps_Y_err", "sigma_Y_err", "eps_b_mean"):
+            assert got[k] == pytest.approx(want[k], rel=1e-12), k
+        with open(csv_path) as fh:
+            (r,) = list(csv.DictReader(fh))
+        assert r["error_method"] == error and float(r["nu_err"]) == pytest.approx(want["nu_err"], rel=1e-9)
+    with pytest.raises(SystemExit):
+        main(["analyse", "table", str(st.path), "--error", "bogus"])

@@ -4,6 +4,7 @@
     granshear analyse yield STORE.h5:RUN [...] [--c 0.98] [--degree 8]
     granshear analyse voronoi STORE.h5:RUN/LABEL [--backend pyvoro|lammps] [--out volumes.csv]
     granshear analyse table STORE.h5 [--csv table.csv] [--png table.png] [--phi-r 0.655] [--no-edwards]
+                            [--error bootstrap|jackknife] [--n-resample 200] [--seed 0]
 
 Several runs given to ``fit``/``yield`` are averaged on a common strain grid first. Output is
 JSON on stdout (numbers of the result objects).
@@ -14,6 +15,11 @@ import json
 import math
 
 __all__ = ["add_parsers"]
+
+# = granshear.analysis.group.ERROR_METHODS, DEFAULT_ERROR (not imported here, to keep the CLI start
+# light; tests/test_edwards.py checks they agree)
+ERROR_METHODS = ("bootstrap", "jackknife")
+DEFAULT_ERROR = "bootstrap"
 
 
 def _split(src: str):
@@ -104,7 +110,8 @@ def cmd_table(args):
     from .analysis import ensemble_table
 
     t = ensemble_table(args.store, c=args.c, eps_min=args.eps_min, x=args.x, poisson=args.poisson,
-                       phi_r=args.phi_r, edwards=not args.no_edwards, csv_path=args.csv, png_path=args.png)
+                       phi_r=args.phi_r, edwards=not args.no_edwards, csv_path=args.csv, png_path=args.png,
+                       error=args.error, n_resample=args.n_resample, seed=args.seed)
     print(json.dumps([_clean(r) for r in t.rows], indent=1))
     for g, d in t.details.items():
         for k, msg in d["errors"].items():
@@ -146,4 +153,9 @@ def add_parsers(sub):
     t.add_argument("--poisson", type=float, default=0.97, help="Poisson ratio r of the EFT (paper: close to 1)")
     t.add_argument("--phi-r", type=float, default=0.655, help="reference density with infinite compactivity")
     t.add_argument("--no-edwards", action="store_true", help="skip Voronoi/Edwards (no decompression runs needed)")
+    t.add_argument("--error", choices=ERROR_METHODS, default=DEFAULT_ERROR,
+                   help="errors of nu, eps_Y, sigma_Y over samples: bootstrap (resample the curves with "
+                        "replacement) or jackknife (leave one out); default %(default)s (GroupAnalysis)")
+    t.add_argument("--n-resample", type=int, default=200, help="bootstrap draws (default %(default)s)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the bootstrap draws (default %(default)s)")
     t.set_defaults(func=cmd_table)

@@ -17,9 +17,10 @@ from ._base import Compute
 from .curves import CurveAverage, average_curves, fit_nonlinear_exponent, jackknife_error
 from .yielding import breaking_points, yield_point
 
-__all__ = ["GroupAnalysis", "analyse_group", "ERROR_METHODS", "YIELD_FALLBACKS"]
+__all__ = ["GroupAnalysis", "analyse_group", "ERROR_METHODS", "DEFAULT_ERROR", "YIELD_FALLBACKS"]
 
 ERROR_METHODS = ("bootstrap", "jackknife")
+DEFAULT_ERROR = "bootstrap"  #: the default ``error=`` of GroupAnalysis (and of ensemble_table, the CLI)
 YIELD_FALLBACKS = (None, "raw_max")
 
 
@@ -56,7 +57,8 @@ class GroupAnalysis(Compute):
       can fail; multiplied by sqrt(n/(n - 1)), which makes the bootstrap error of a plain mean
       equal its SEM (the plug-in bootstrap is low by 0.82 at n = 3, 0.94 at n = 8).
     * ``error="jackknife"``: the n leave-one-out average curves, sqrt((m - 1)/m sum (v_i -
-      v_mean)^2) over the m that succeed (as `granshear.analysis.join.ensemble_table`).
+      v_mean)^2) over the m that succeed (`granshear.analysis.join.ensemble_table` and
+      ``granshear analyse table`` offer both, through this class).
 
     A resample whose fit fails is left out; ``n_resample_ok[name]`` says how many succeeded, and
     fewer than ``min_success`` (0.5) of them make that error NaN (a message says so): the
@@ -72,7 +74,7 @@ class GroupAnalysis(Compute):
     """
 
     def __init__(self, eps_min: float = 1e-2, x: float = 0.9, c: float = 0.98, degree: int = 8,
-                 error: str = "bootstrap", n_resample: int = 200, seed: int = 0,
+                 error: str = DEFAULT_ERROR, n_resample: int = 200, seed: int = 0,
                  yield_fallback: Optional[str] = None, min_samples: int = 3, min_success: float = 0.5,
                  n_boot: int = 200):
         if error not in ERROR_METHODS:

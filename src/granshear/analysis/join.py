@@ -24,17 +24,20 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .curves import average_curves, fit_nonlinear_exponent, jackknife_error
 from .edwards import PHI_J_POINT, EdwardsEntropy, PowerLawOffsetFit, entropy_vs_stress
+from .group import DEFAULT_ERROR, GroupAnalysis
 from .voronoi import RadicalVoronoi, VolumeFluctuation
-from .yielding import breaking_points, yield_point
 
 __all__ = ["xi_holographic", "eft_breaking_point", "group_runs", "EnsembleTable", "ensemble_table",
            "TABLE_COLUMNS"]
 
 TABLE_COLUMNS = ("group", "phi_g", "n_samples", "nu", "nu_err", "eps_Y", "eps_Y_err", "sigma_Y", "sigma_Y_err",
                  "eps_b_mean", "eps_b_sem", "xi_Ed", "xi_Ed_err", "n_phi_j", "eft_eps_Y", "eft_sigma_Y_over_G0",
-                 "xi_holo", "xi_holo_err")
+                 "xi_holo", "xi_holo_err", "error_method", "yield_method")
+#: the columns holding labels, not numbers
+TEXT_COLUMNS = ("group", "error_method", "yield_method")
+# GroupAnalysis message keys -> the keys of details[group]["errors"] (eps_b: "breaking", as before)
+_MESSAGE_KEYS = {"eps_b": "breaking"}
 
 
 def xi_holographic(nu):
@@ -107,7 +110,7 @@ class EnsembleTable:
         self.rows, self.details, self.edwards = rows, details, edwards
 
     def column(self, name):
-        return np.array([r[name] for r in self.rows], dtype=float if name != "group" else object)
+        return np.array([r[name] for r in self.rows], dtype=object if name in TEXT_COLUMNS else float)
 
     def write_csv(self, path):
         path = Path(path)
@@ -163,14 +166,24 @@ def ensemble_table(store, *, groups=None, group_of=None, phi_g=None, eps_min: fl
                    c: float = 0.98, degree: int = 8, poisson: float = 0.97, phi_r: float = PHI_J_POINT,
                    edwards: bool = True, ns=None, n_ref: Optional[int] = 500, n_fit_min=None,
                    voronoi: Optional[RadicalVoronoi] = None, csv_path=None, png_path=None,
-                   strict: bool = False) -> EnsembleTable:
+                   strict: bool = False, error: str = DEFAULT_ERROR, n_resample: int = 200, seed: int = 0,
+                   yield_fallback: Optional[str] = None) -> EnsembleTable:
     """The table of Figs. 3B/4C: per group nu, eps_Y, sigma_Y (average curve), single-sample
     breaking points, xi_Ed, and the theory predictions for the group's nu, with errors.
 
-    Errors: nu_err is the larger of the fit's standard error and the jackknife over samples;
-    eps_Y_err, sigma_Y_err are jackknife errors over samples (leave-one-out average curves; the
-    bootstrap of the polynomial fit for a single sample); xi_Ed_err from the fit of Delta s_Ed =
-    Delta s* + c sigma^xi_Ed weighted by the Delta s_Ed errors (master-curve covariance).
+    The per-group numbers (average curve, nu, eps_Y, sigma_Y, eps_b and their errors) are those
+    of `granshear.analysis.GroupAnalysis` (``eps_min``, ``x``, ``c``, ``degree``, ``error``,
+    ``n_resample``, ``seed``, ``yield_fallback``), the same analysis as the workflows
+    fig3_yielding, s14_overcompressed and s16_2d. Errors over samples: ``error="bootstrap"``
+    (the default of GroupAnalysis: ``n_resample`` draws of the n curves with replacement, seeded)
+    or ``"jackknife"`` (leave-one-out average curves); each resampled average curve is fitted
+    again; nu_err is the larger of that and the fit's standard error; eps_Y_err, sigma_Y_err the
+    resampling errors; with fewer than 3 curves the fits' own errors (``error_method`` =
+    ``"fit"``). Fewer than half of the resamples succeeding leave that error NaN (message in
+    ``details[group]["errors"]``). eps_b_mean, eps_b_sem: mean ± SEM of the single-curve
+    breaking points. ``error_method``, ``yield_method`` ("fit", "raw max", "none") are columns.
+    xi_Ed_err from the fit of Delta s_Ed = Delta s* + c sigma^xi_Ed weighted by the Delta s_Ed
+    errors (master-curve covariance).
     Edwards (``edwards=True`` and decompression runs present): per (group, strain) the jammed
     packings' radical Voronoi volumes give dv2 (`VolumeFluctuation`, cluster sizes ``ns``,
     default 12 sizes from 10 to N/6, fit from ``n_fit_min``); one quadratic master curve over all
@@ -184,6 +197,8 @@ def ensemble_table(store, *, groups=None, group_of=None, phi_g=None, eps_min: fl
     grouped = group_runs(st, groups=groups, group_of=group_of)
     if not grouped:
         raise ValueError(f"{st.path}: no aqs or decompress runs to analyse")
+    analysis = GroupAnalysis(eps_min=eps_min, x=x, c=c, degree=degree, error=error, n_resample=n_resample,
+                             seed=seed, yield_fallback=yield_fallback)
     vor = voronoi or RadicalVoronoi(on_empty="zero")
     rows, details = [], {}
     dv2_points = []  # (group, strain, phi_j, dv2, dv2_err)
@@ -224,41 +239,21 @@ def ensemble_table(store, *, groups=None, group_of=None, phi_g=None, eps_min: fl
                 pg = float(v) if v is not None else _nan()
         row = {k: _nan() for k in TABLE_COLUMNS}
         row.update(group=g, phi_g=pg, n_samples=len(curves), n_phi_j=0)
-        avg = None
-        if curves:
-            avg = attempt("average", lambda: average_curves(curves))
-        if avg is not None:
-            det["average"] = avg
-            f = attempt("nu", lambda: fit_nonlinear_exponent(avg.strain, avg.mean, eps_min=eps_min, x=x))
-            y = attempt("yield", lambda: yield_point(avg.strain, avg.mean, c=c, degree=degree))
-            det["nu_fit"], det["yield"] = f, y
-            jk = avg.jackknife() if len(curves) >= 3 else None
-            if f is not None:
-                row["nu"], row["nu_err"] = f.nu, f.nu_err
-                if jk is not None:
-                    vals = []
-                    for yk in jk:
-                        try:
-                            vals.append(fit_nonlinear_exponent(avg.strain, yk, eps_min=eps_min, x=x).nu)
-                        except ValueError:
-                            pass
-                    row["nu_err"] = max(f.nu_err, jackknife_error(vals))
-            if y is not None:
-                row["eps_Y"], row["sigma_Y"] = y.eps_Y, y.sigma_Y
-                row["eps_Y_err"], row["sigma_Y_err"] = y.eps_Y_err, y.sigma_Y_err
-                if jk is not None:
-                    ev, sv = [], []
-                    for yk in jk:
-                        try:
-                            yy = yield_point(avg.strain, yk, c=c, degree=degree, n_boot=0)
-                            ev.append(yy.eps_Y)
-                            sv.append(yy.sigma_Y)
-                        except ValueError:
-                            pass
-                    row["eps_Y_err"], row["sigma_Y_err"] = jackknife_error(ev), jackknife_error(sv)
-            bp = attempt("breaking", lambda: breaking_points(curves))
-            if bp is not None:
-                row["eps_b_mean"], row["eps_b_sem"] = bp.mean, bp.sem
+        row.update(error_method="", yield_method="")
+        ga = attempt("average", lambda: analysis.compute(curves)) if curves else None
+        if ga is not None:
+            det["average"] = ga.average
+            det["group_analysis"] = ga
+            det["nu_fit"], det["yield"] = ga.fit, ga.yield_fit
+            for k, m in ga.messages.items():
+                if strict and k in ("nu", "yield", "eps_b"):
+                    raise ValueError(f"group {g}: {m}")
+                errs[_MESSAGE_KEYS.get(k, k)] = m
+            for col, key in (("nu", "nu"), ("nu_err", "nu_err"), ("eps_Y", "eps_Y"), ("eps_Y_err", "eps_Y_err"),
+                             ("sigma_Y", "sigma_Y"), ("sigma_Y_err", "sigma_Y_err"), ("eps_b_mean", "eps_b"),
+                             ("eps_b_sem", "eps_b_err")):
+                row[col] = float(getattr(ga, key))
+            row["error_method"], row["yield_method"] = ga.error_method, ga.yield_method
             if np.isfinite(row["nu"]):
                 t = eft_breaking_point(row["nu"], poisson)
                 row["eft_eps_Y"], row["eft_sigma_Y_over_G0"] = t["eps_Y"], t["sigma_Y_over_G0"]
