@@ -92,3 +92,59 @@ def test_scene_specifics():
     assert t["max_strain"] == max(s13.PRESETS["small"]["eps_r"]) and t["snapshot_strains"]
     s9 = load("s9_contact_angles")
     assert s9.PRESETS["paper"]["strains"] == [0.0, 0.05, 0.1]
+
+
+def test_fig4_unjammed_snapshots_are_lower_bounds(tmp_path):
+    """fig4: a decompression whose input was already unjammed (phi_j NaN, phi_j_lower) is collected
+    as a lower bound, kept out of the phi_j averages, listed, and drawn as an upward triangle."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from granshear.packing import Packing
+    from granshear.store import Store
+
+    f4 = load("fig4_entropy")
+    p = dict(f4.PRESETS["small"], preset="small", phi_g=[0.6], samples=2)
+    (tmp_path / "samples").mkdir()
+    rng = np.random.default_rng(0)
+    eps = np.linspace(0, 0.1, 21)
+    for k, t in enumerate(f4.tasks_for(p)):
+        st = Store(tmp_path / "samples" / f"{t['key']}.h5")
+        st.create_run("shear", "aqs", {})
+        st.append_log("shear", {"strain": eps, "stress": eps**1.5})
+        st.finish_run("shear", {})
+        for j, (e, pj) in enumerate(((0.0, 0.650 + 0.002 * k), (0.02, 0.652 + 0.002 * k))):
+            L = 6.0
+            pk = Packing(rng.random((20, 2)) * L, np.ones(20), [L, L])
+            st.create_run(f"dec_step{j}", "decompress", {"strain": e})
+            st.finish_run(f"dec_step{j}", dict(phi_j=pj, strain=e, jammed_input=True, phi_j_lower=pj + 0.01),
+                          snapshots={"jammed": pk})
+        if k == 1:  # sample 1 unjammed at eps = 0.04
+            st.create_run("dec_step2", "decompress", {"strain": 0.04})
+            st.finish_run("dec_step2", dict(phi_j=float("nan"), strain=0.04, jammed_input=False, phi_j_lower=0.641))
+    data = f4.collect(p, tmp_path)
+    g = data[0.6]
+    assert sorted(g["dec"]) == [0.0, 0.02] and all(len(d["phi_j"]) == 2 for d in g["dec"].values())
+    assert g["lower"] == [(0.04, 0.641, f4.tasks_for(p)[1]["key"])]
+    groups = {0.6: dict(eps_dec=np.array([0.0, 0.02]), phi_j=np.array([0.651, 0.653]),
+                        phi_j_err=np.array([1e-3, 1e-3]), eps_lower=np.array([0.04]), phi_j_lower=np.array([0.641]),
+                        lower_keys=["s1"]),
+              0.62: dict(eps_dec=np.array([0.0, 0.02, 0.04]), phi_j=np.array([0.66, 0.661, 0.662]),
+                         phi_j_err=np.array([np.nan, 1e-3, 1e-3]), eps_lower=np.array([0.02, 0.04]),
+                         phi_j_lower=np.array([0.65, 0.655]), lower_keys=["s0", "s3"])}
+    assert f4.lower_bound_rows(groups) == [dict(phi_g=0.6, strain=0.04, sample="s1", phi_j_lower=0.641),
+                                           dict(phi_g=0.62, strain=0.02, sample="s0", phi_j_lower=0.65),
+                                           dict(phi_g=0.62, strain=0.04, sample="s3", phi_j_lower=0.655)]
+    fig, ax = plt.subplots()
+    low = f4.plot_phi_j(ax, groups, p)
+    assert [h.get_marker() for h in low] == ["^", "^"]
+    assert np.allclose(np.concatenate([h.get_ydata() for h in low]), [0.641, 0.65, 0.655])
+    labels = ax.get_legend_handles_labels()[1]
+    assert sum("lower bound" in s for s in labels) == 1 and len(labels) == 3
+    # no unjammed snapshot: no triangles
+    assert f4.plot_phi_j(plt.subplots()[1], {0.6: {**groups[0.6], "eps_lower": np.array([]),
+                                                   "phi_j_lower": np.array([])}}, p) == []
+    plt.close("all")

@@ -7,7 +7,10 @@ Pipeline per sample (resumable): `granshear.pipeline.sample_task` (swap MC at ph
 P0 -> AQS with snapshots at ``snapshot_strains``), then for each snapshot
 `granshear.shear.decompress_to_jamming` (stored as run ``dec_<label>`` in the sample's store;
 the jammed state at P -> 0+ is the input of the Voronoi analysis). Killed and restarted with
-the same --out, finished samples are skipped, finished decompressions reused.
+the same --out, finished samples are skipped, finished decompressions reused. A snapshot that is
+itself unjammed (small N near jamming) has no phi_j, only the lower bound phi_j > phi_j_lower =
+its own phi (decompress_to_jamming: jammed_input False): it is kept out of the averages and
+shown in the phi_j(eps) figure as an upward triangle (and listed in report.md/summary.json).
 
 The s_conf route (Fig. 4B) needs literature tables s_conf(phi_g) and phi_j(phi_g), which
 granshear does not ship: give them with --set sconf_table=PATH --set phij_table=PATH (CSV,
@@ -119,7 +122,8 @@ def fig4_task(task: dict, path) -> dict:
             continue
         # resume=True: an interrupted decompression continues from its stored checkpoint; a sheared
         # state that is itself unjammed (small N near jamming) comes back flagged (jammed_input False,
-        # phi_j NaN, phi_j > phi_j_lower): no phi_j at this strain, kept out of the averages
+        # phi_j NaN, phi_j > phi_j_lower): no phi_j at this strain, kept out of the averages, plotted
+        # as a lower bound
         res = decompress_to_jamming(pk, schedule=_schedule(task["dec_steps"]), tol=task["tol"], store=st, run=run,
                                     resume=True)
         decs.append(res.summary())
@@ -130,13 +134,15 @@ def fig4_task(task: dict, path) -> dict:
 
 
 def collect(p, out):
-    """Per phi_g: stress-strain curves; per (phi_g, strain): phi_j of each sample and the jammed packings."""
+    """Per phi_g: stress-strain curves; per (phi_g, strain): phi_j of each sample and the jammed
+    packings; ``lower``: (strain, phi_j_lower, sample key) of each decompression whose input was
+    already unjammed (phi_j NaN; phi_j > phi_j_lower)."""
     from granshear.store import Store
 
     data = {}
     for t in tasks_for(p):
         st = Store(out / "samples" / f"{t['key']}.h5", create=False)
-        g = data.setdefault(t["phi_g"], dict(curves=[], dec={}))
+        g = data.setdefault(t["phi_g"], dict(curves=[], dec={}, lower=[]))
         lg = st.read_log("shear")
         g["curves"].append((lg["strain"], lg["stress"]))
         for run in st.runs():
@@ -144,7 +150,9 @@ def collect(p, out):
                 continue
             a = st.run_attrs(run)
             if not np.isfinite(a["result"]["phi_j"]):
-                g.setdefault("unjammed", []).append(round(float(a["result"]["strain"]), 10))
+                res = a["result"]
+                lower = res.get("phi_j_lower", res.get("phi_unjammed", math.nan))  # stores before phi_j_lower
+                g["lower"].append((round(float(res["strain"]), 10), float(lower), t["key"]))
                 continue
             eps = round(float(a["result"]["strain"]), 10)
             d = g["dec"].setdefault(eps, dict(phi_j=[], packings=[]))
@@ -181,8 +189,11 @@ def analyse(data, p):
             dv2e.append(vf.dv2_err)
             var_n.append(vf.variance)
             pts.append((pg, eps, pj[-1], vf.dv2, vf.dv2_err))
+        low = sorted(g.get("lower", []))
         r.update(eps_dec=np.array(eps_l), phi_j=np.array(pj), phi_j_err=np.array(pj_err), dv2=np.array(dv2),
-                 dv2_err=np.array(dv2e), var_n=var_n, n_jammed=np.array(nj))
+                 dv2_err=np.array(dv2e), var_n=var_n, n_jammed=np.array(nj),
+                 eps_lower=np.array([x[0] for x in low], float), phi_j_lower=np.array([x[1] for x in low], float),
+                 lower_keys=[x[2] for x in low])
         groups[pg] = r
     P = np.array([x[2:] for x in pts], float)
     err = np.where(np.isfinite(P[:, 2]) & (P[:, 2] > 0), P[:, 2], np.nanmedian(P[:, 2][P[:, 2] > 0]) if
@@ -254,14 +265,21 @@ def main(argv=None):
            for pg, r in sorted(groups.items())
            for e, m, a, b, c, dd in zip(r["eps_dec"], r["n_jammed"], r["phi_j"], r["phi_j_err"], r["dv2"],
                                         r["dv2_err"])]
+    lower = lower_bound_rows(groups)
     verdict = claim(groups)
-    (out / "summary.json").write_text(json.dumps(dict(rows=rows, points=pts, master_curve=ed.coefficients.tolist(),
-                                                      verdict=verdict), indent=1, default=float))
+    (out / "summary.json").write_text(json.dumps(dict(rows=rows, points=pts, lower_bounds=lower,
+                                                      master_curve=ed.coefficients.tolist(), verdict=verdict),
+                                                 indent=1, default=float))
     sections = [
         ("Jamming density under shear (Fig. 4A)", "phi_j(eps): mean over samples of the last jammed state of a "
          "decompression at fixed strain from each AQS snapshot (error bars: standard error over samples; "
-         "n_jammed: samples still jammed at that strain -- small-N sheared states can unjam and have no phi_j).",
-         [figs[0]], pts),
+         "n_jammed: samples still jammed at that strain -- small-N sheared states can unjam and have no phi_j). "
+         f"{len(lower)} snapshot(s) were already unjammed (no phi_j: their phi_j is above the snapshot's own phi): "
+         "upward triangles in the figure, one per sample, left out of the averages and of everything below "
+         "(so points with few jammed samples are biased to the samples that stayed jammed)"
+         + (": table below." if lower else "."), [figs[0]], pts),
+        *([("Lower bounds of phi_j (unjammed snapshots)", "phi_j > phi_j_lower for these samples and strains.",
+            [], lower)] if lower else []),
         ("Volume fluctuations (Fig. S12)", f"Var(V_n) against n (left, V in units of the mean grain volume) and "
          f"dv2 (slope for n >= {p['n_fit_min']}) against phi_j with the quadratic master curve, coefficients "
          f"{np.array2string(ed.coefficients, precision=4)} (paper: 0.3173, -0.8057, 0.5445 for N = 8000).",
@@ -274,6 +292,39 @@ def main(argv=None):
     print(verdict)
     print(f"report: {out / 'report.md'}")
     return 0
+
+
+def lower_bound_rows(groups) -> list:
+    """One row (phi_g, strain, sample, phi_j_lower) per decompression whose input was unjammed."""
+    return [dict(phi_g=pg, strain=float(e), sample=key, phi_j_lower=float(v))
+            for pg, r in sorted(groups.items())
+            for e, v, key in zip(r.get("eps_lower", []), r.get("phi_j_lower", []), r.get("lower_keys", []))]
+
+
+def plot_phi_j(ax, groups, p, colors=None):
+    """Fig. 4A into ``ax``: mean phi_j(eps) over the jammed samples (circles, standard error), and
+    for each decompression whose input was already unjammed its lower bound phi_j_lower (upward
+    triangles, open, the colour of its phi_g; one grey legend entry). Returns the triangles' artists."""
+    import matplotlib.pyplot as plt
+
+    keys = sorted(groups)
+    col = colors or {k: plt.cm.viridis(i / max(len(keys) - 1, 1)) for i, k in enumerate(keys)}
+    low = []
+    for k in keys:
+        r = groups[k]
+        ax.errorbar(r["eps_dec"], r["phi_j"], yerr=np.nan_to_num(r["phi_j_err"]), fmt="o-", color=col[k],
+                    label=f"$\\varphi_g$ = {k:g}")
+        el, pl = np.asarray(r.get("eps_lower", []), float), np.asarray(r.get("phi_j_lower", []), float)
+        if el.size:
+            (h,) = ax.plot(el, pl, "^", mfc="none", color=col[k], ms=7, ls="none")
+            low.append(h)
+    if low:  # one legend entry, in grey: the colour of each triangle is its phi_g's
+        ax.plot([], [], "^", mfc="none", color="0.35", ms=7, ls="none",
+                label="lower bound: $\\varphi_j > \\varphi$ of a snapshot already unjammed (one per sample)")
+    ax.set(xlabel="strain $\\epsilon$", ylabel="jamming density $\\varphi_j$",
+           title=f"$P_0$ = {p['p0']:g}, N = {p['n']}")
+    ax.legend(fontsize=8)
+    return low
 
 
 def claim(groups) -> str:
@@ -295,13 +346,7 @@ def plot(groups, ed, sconf, p, out: Path):
     keys = sorted(groups)
     col = {k: plt.cm.viridis(i / max(len(keys) - 1, 1)) for i, k in enumerate(keys)}
     fig, ax = plt.subplots(figsize=(5.5, 4.2))
-    for k in keys:
-        r = groups[k]
-        ax.errorbar(r["eps_dec"], r["phi_j"], yerr=np.nan_to_num(r["phi_j_err"]), fmt="o-", color=col[k],
-                    label=f"$\\varphi_g$ = {k:g}")
-    ax.set(xlabel="strain $\\epsilon$", ylabel="jamming density $\\varphi_j$",
-           title=f"$P_0$ = {p['p0']:g}, N = {p['n']}")
-    ax.legend(fontsize=8)
+    plot_phi_j(ax, groups, p, col)
     fig.tight_layout()
     f1 = out / "fig4a_phij_vs_strain.png"
     fig.savefig(f1, dpi=120)
