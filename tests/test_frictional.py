@@ -217,7 +217,8 @@ def test_pipeline_small_into_store(tmp_path):
     from granshear.frictional.protocols import LOG_COLUMNS, prepare_and_shear, preset
     from granshear.store import Store
 
-    pr = preset("small", n=24, cycles=1, strain_max=0.01, anneal_step=2e-3, max_strain=0.02, shear_step=2e-3, p0=1e-1)
+    pr = preset("small", n=24, cycles=1, strain_max=0.01, anneal_step=2e-3, max_strain=0.02, shear_step=2e-3, p0=1e-1,
+                fine_step=None)
     out = prepare_and_shear(pr, seed=0, store=tmp_path / "f.h5", run="fr")
     st = Store(tmp_path / "f.h5", create=False)
     a = st.run_attrs("fr")

@@ -5,12 +5,20 @@ cyclic-shear annealing -> decompression to P0 -> AQS shear; all in one LAMMPS se
 tangential contact histories are part of the state). Stored in runs/s17_frictional/s17.h5
 (run kind "frictional_aqs"), plotted to s17_frictional.png, numbers in s17_frictional.json.
 
-Presets (granshear.frictional.protocols.PRESETS): ``small`` (N = 64, coarse steps, 2 cycles;
-a few minutes on one core) and ``paper`` (N = 4000, 1000 cycles, d_eps = 1e-4: its cost is
-printed and it only runs with --force). Any protocol field can be overridden: --set n=128.
+Presets (granshear.frictional.protocols.PRESETS): ``small`` (N = 64, coarse steps, 2 cycles,
+P0 = 1e-2, frictionless compression ``mu_prepare = 0`` -- see docs/frictional.md "Shear
+hardening at N = 64"; a few minutes per seed on one core) and ``paper`` (N = 4000, 1000
+cycles, d_eps = 1e-4: its cost is printed and it only runs with --force). Any protocol field
+can be overridden: --set n=128, --set mu_prepare=null (friction during the compression too,
+the literal SM S8 protocol). Runs resume: a killed scene started again with the same --out
+skips finished stages and samples and continues the AQS from its last checkpoint.
 
-    python workflows/s17_frictional.py                    # small preset, seed 0
-    python workflows/s17_frictional.py --seeds 0 1 2 --set cycles=4
+nu is fitted (granshear.analysis.fit_nonlinear_exponent, eps >= --eps-min, sigma < 0.9
+sigma_max) to the mean curve (weights 1/sem^2) and to every seed; the per-seed mean +- sem is
+the error bar to quote (one curve's fit error ignores the correlation of neighbouring points).
+
+    python workflows/s17_frictional.py --seeds 0 1 2          # the small preset, three seeds
+    python workflows/s17_frictional.py --seeds 0 --set cycles=4
 """
 from __future__ import annotations
 
@@ -34,11 +42,14 @@ def _parse_set(items):
     return out
 
 
-def fit_nu(strain, stress, eps_min=1e-2, x=0.9):
-    """nu by granshear.analysis.fit_nonlinear_exponent (window eps >= eps_min, sigma < x sigma_max)."""
+def fit_nu(strain, stress, eps_min=1e-2, x=0.9, err=None):
+    """nu by granshear.analysis.fit_nonlinear_exponent (window eps >= eps_min, sigma < x sigma_max;
+    ``err``: standard errors of the mean curve, used as weights)."""
     from granshear.analysis.curves import fit_nonlinear_exponent
 
-    f = fit_nonlinear_exponent(strain, stress, eps_min=eps_min, x=x)
+    if err is not None and not np.all(np.asarray(err) > 0):
+        err = None
+    f = fit_nonlinear_exponent(strain, stress, eps_min=eps_min, x=x, stress_err=err)
     return dict(nu=f.nu, nu_err=f.nu_err, prefactor=f.prefactor, window=list(f.eps_window), n_points=f.n_points)
 
 
@@ -58,12 +69,12 @@ def main(argv=None):
     from granshear.store import Store
 
     pr = preset(args.preset, **_parse_set(args.set))
-    n_aqs = int(round(pr.max_strain / pr.shear_step))
+    n_aqs = len(pr.aqs_strains()) - 1
     n_cyc = int(pr.cycles * round(4 * pr.strain_max / pr.anneal_step))
     n_comp = int(round((pr.phi_compress - pr.phi_start) / pr.dphi))
     print(f"s17_frictional, preset '{args.preset}': N = {pr.n}, {n_comp} compression + {n_cyc} cycle + ~{n_aqs} AQS "
           f"relaxations per sample ({len(args.seeds)} samples)")
-    print("measured here: ~1e4 MD steps per relaxation, ~60 us per MD step at N = 32 (docs/frictional.md)")
+    print("measured here (small preset, N = 64, dt = 1e-3): 3-6 min per seed on a shared core (docs/frictional.md)")
     if args.preset == "paper" and not args.force:
         print("the paper preset is ~1.8e6 relaxations of 4000 grains per sample (10^4-10^5 CPU hours): "
               "pass --force to run it")
@@ -74,15 +85,21 @@ def main(argv=None):
     curves, results = [], []
     for seed in args.seeds:
         run = f"frictional_{args.preset}_seed{seed}"
-        if store.has_run(run) and store.run_attrs(run).get("complete") and not args.overwrite:
-            log, res = store.read_log(run), store.run_attrs(run)["result"]
-            print(f"seed {seed}: stored run '{run}' reused (--overwrite to redo)")
-        else:
-            t = time.perf_counter()
-            o = prepare_and_shear(pr, seed=seed, store=store, run=run, overwrite=True, progress=not args.quiet)
-            log, res = o["log"], o["result"]
-            print(f"seed {seed}: phi_J = {res['phi_J']:.4f}, phi0 = {res['phi0']:.4f}, P0 = {res['pressure0']:.3g}, "
-                  f"{res['md_steps_total']} MD steps, {time.perf_counter() - t:.1f} s")
+        t = time.perf_counter()
+        try:  # a complete run is returned as stored, an interrupted one resumes from its checkpoint
+            o = prepare_and_shear(pr, seed=seed, store=store, run=run, overwrite=args.overwrite,
+                                  progress=not args.quiet)
+        except ValueError as exc:
+            if "other parameters" not in str(exc):
+                raise
+            print(f"seed {seed}: {exc}; pass --overwrite to redo it with this protocol")
+            return 2
+        log, res = o["log"], o["result"]
+        how = ("stored run reused" if time.perf_counter() - t < 1 and not o["resumed_from"] else
+               f"resumed from {o['resumed_from']}" if o["resumed_from"] else "computed")
+        print(f"seed {seed}: phi_J = {res['phi_J']:.4f}, phi0 = {res['phi0']:.4f}, P0 = {res['pressure0']:.3g}, "
+              f"sigma(0) = {log['stress'][0]:.3g}, P(end) = {log['pressure'][-1]:.3g}, {res['md_steps_total']} MD steps, "
+              f"{res['wall_time']:.1f} s ({how})")
         curves.append((np.asarray(log["strain"]), np.asarray(log["stress"])))
         results.append(res)
 
@@ -90,15 +107,30 @@ def main(argv=None):
 
     avg = average_curves(curves) if len(curves) > 1 else None
     eps, sig = (avg.strain, avg.mean) if avg is not None else curves[0]
-    # sigma(eps) - sigma(0): the annealed state keeps a residual stress at eps = 0
+    err = avg.sem if avg is not None else None
+    # NOTE: sigma itself is fitted (as in SM S6), not sigma - sigma(0): at P0 = 1e-2 the annealed
+    # packings keep a residual stress |sigma(0)| ~ 3e-3, < 3 % of sigma at eps = 1e-2 (measured)
     try:
-        nu = fit_nu(eps[1:], sig[1:], eps_min=args.eps_min)
+        nu = fit_nu(eps[1:], sig[1:], eps_min=args.eps_min, err=None if err is None else err[1:])
     except ValueError as exc:
         nu = dict(nu=float("nan"), error=str(exc))
-    summary = dict(preset=args.preset, protocol=pr.as_dict(), seeds=args.seeds, fit=nu, samples=results)
+    per_seed = []
+    for e, s_ in curves:
+        try:
+            per_seed.append(fit_nu(e[1:], s_[1:], eps_min=args.eps_min)["nu"])
+        except ValueError:
+            per_seed.append(float("nan"))
+    ps = np.array(per_seed)
+    ok = np.isfinite(ps)
+    spread = dict(mean=float(ps[ok].mean()) if ok.any() else float("nan"),
+                  sem=float(ps[ok].std(ddof=1) / np.sqrt(ok.sum())) if ok.sum() > 1 else float("nan"),
+                  values=per_seed)
+    summary = dict(preset=args.preset, protocol=pr.as_dict(), seeds=args.seeds, fit=nu, nu_per_seed=spread,
+                   samples=results)
     (out / "s17_frictional.json").write_text(json.dumps(summary, indent=1, default=float))
-    print(f"fitted nu = {nu.get('nu', float('nan')):.3f} +- {nu.get('nu_err', float('nan')):.3f} "
-          f"(window {nu.get('window')})")
+    print(f"fitted nu (mean curve) = {nu.get('nu', float('nan')):.3f} +- {nu.get('nu_err', float('nan')):.3f} "
+          f"(window {nu.get('window')}); per seed: {spread['mean']:.3f} +- {spread['sem']:.3f} "
+          f"({', '.join(f'{x:.3f}' for x in per_seed)})")
 
     import matplotlib
 

@@ -94,7 +94,11 @@ class FrictionalModel:
         strongly damped tangential-rotational mode of small grains (effective mass m_S/6, damping
         zeta^t; naive bound 2 (m_S/6)/zeta^t ~ 0.0054): measured, dt = 0.004 is already unstable
         (thousands of zeroings, the packing blows apart to P ~ 1e-8), dt = 0.002 and 0.001 end in
-        equivalent minima (benchmarks/bench_frictional.py)."""
+        equivalent minima (benchmarks/bench_frictional.py). NOTE: in dense, many-contact states
+        (N = 64 at phi = 0.845, P ~ 9) dt = 0.002 can lock the damped dynamics into a limit cycle
+        (a zeroing every ~26 steps, mean force ~2e-2 after 2e6 steps) that dt = 0.001 relaxes in
+        ~5e3 steps: the rotational dashpot rate grows with the contact number z (stable only for
+        dt < ~ m_S / (z zeta^t) ~ 0.0027 at z = 6); the s17 presets use dt = 0.001."""
         return 0.002 * math.sqrt(1e3 / self.kn)
 
     def as_dict(self):
@@ -377,8 +381,10 @@ class FrictionalSession(LammpsSession):
                           steps=steps, zeroings=nz, mean_force=fm, mean_torque=tm, max_force=self.max_force(),
                           method=p.method, wall_time=time.perf_counter() - t0)
         if not ok and raise_on_failure:
+            hint = (f" Zeroings every {steps / max(nz, 1):.0f} MD steps suggest a limit cycle of a too large dt: "
+                    f"try dt = {dt / 2:g}." if nz > 0 and steps / nz < 100 else "")
             raise NotConvergedError(f"damped dynamics did not converge: {res.message}. Raise max_steps "
-                                    "(RelaxParams) or check dt.", res)
+                                    f"(RelaxParams) or check dt.{hint}", res)
         return res
 
     def _relax_python(self, p: RelaxParams, dt: float) -> int:

@@ -249,12 +249,19 @@ class FrictionalProtocol:
 PRESETS = {
     # the paper (SM S8); cost: see FrictionalProtocol
     "paper": FrictionalProtocol(),
-    # the quick workflow: 64 grains, coarse steps, 2 cycles; ~3-4 minutes on a loaded core.
-    # NOTE: P0 = 0.1 (P0/k^n = 1e-4), not the paper's 1e-2: at N = 64 the P0 = 1e-2 packing
-    # unjammed on the first AQS step (sigma ~ 1e-8 thereafter; measured, seed 0)
+    # the quick workflow: 64 grains, coarse steps, 2 cycles, the paper's P0 = 1e-2.
+    # NOTE: mu_prepare = 0 (frictionless compression, friction on from the annealing on): with
+    # mu_f = 1 during our fast compressions N = 64 jams at phi_J ~ 0.764 (random loose packing),
+    # far below the paper's 0.829, and such loose packings liquefy under constant-volume shear
+    # (P -> 1e-8 within the first AQS steps, even with d_eps = 1e-4). The frictionless
+    # compression gives phi_J = 0.827-0.839, the paper's value, and the sheared packings harden
+    # (docs/frictional.md "Shear hardening at N = 64"). --set mu_prepare=null gives the literal protocol.
+    # NOTE: dt = 1e-3: with 0.002 the damped dynamics of these denser packings can lock into a
+    # limit cycle at phi = 0.845 (seed 0, 13th annealing step: mean force 1.7e-2 after 2e6 MD steps,
+    # a zeroing every 26 steps); the same step converges in 5116 steps with dt = 1e-3.
     "small": FrictionalProtocol(n=64, dphi=2e-3, cycles=2, anneal_step=2e-3, decompress_dphi=1e-3,
-                                p0=0.1, shear_step=1e-3, max_strain=0.1, p0_rtol=0.1,
-                                relax=RelaxParams(max_steps=400_000)),
+                                p0=1e-2, shear_step=1e-3, max_strain=0.1, p0_rtol=0.1, mu_prepare=0.0,
+                                fine_step=1e-4, fine_strain=1e-3, relax=RelaxParams(dt=1e-3, max_steps=1_000_000)),
 }
 
 
