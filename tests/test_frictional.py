@@ -364,3 +364,29 @@ def test_killed_pipeline_resumes_to_the_same_curve(tmp_path, kill_at):
     np.testing.assert_array_equal(again["log"]["stress"], log["stress"])
     with pytest.raises(ValueError, match="other parameters"):
         prepare_and_shear(preset("small", n=16, cycles=3), seed=3, store=path, run="r")
+
+
+def test_set_friction_changes_the_cap_and_keeps_the_history():
+    """set_friction(mu) re-issues pair_coeff: a sticking contact (u^t from 50 spun steps, F^t
+    below both caps) keeps F^t (history kept); lowering mu below |F^t|/|F^n| caps it at the new
+    mu |F^n| (LAMMPS shortens the spring); mu = 0 leaves the normal force only."""
+    xk, xl = np.array([4.0, 5.0]), np.array([4.85, 5.0])
+    with _pair(xk, xl) as s:
+        s.command("timestep 0.02")
+        _state(s, 2, (0.0, 0.0), 0.05)
+        for _ in range(50):
+            s.command("run 1 post no")
+        s.command("set atom 2 omega 0.0 0.0 0.0")
+        s.command("run 0 post no")
+        f1 = s.forces()[0].copy()
+        fn = 1e3 * (0.5 * (DL + DS) - 0.85)
+        assert f1[0] == pytest.approx(-fn, rel=1e-12) and 0.05 * fn < abs(f1[1]) < 0.5 * fn
+        s.set_friction(0.8)
+        s.command("run 0 post no")
+        np.testing.assert_allclose(s.forces()[0], f1, rtol=1e-12)
+        s.set_friction(0.02)
+        s.command("run 0 post no")
+        assert abs(s.forces()[0][1]) == pytest.approx(0.02 * fn, rel=1e-12) and s.model.mu == 0.02
+        s.set_friction(0.0)
+        s.command("run 0 post no")
+        np.testing.assert_allclose(s.forces()[0], [-fn, 0.0], atol=1e-12)
