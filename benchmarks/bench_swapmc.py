@@ -4,6 +4,7 @@
    count less) for N = 1000 and 8000 at phi = 0.55 and 0.62: displacement only, swap only and
    the production mix (20 % swaps), numba kernel vs the plain numpy reference of the same
    algorithm (`granshear.swapmc.reference`). Target: >= 5e6 moves/s for N = 1000, phi = 0.55.
+   ``skin``: the same three rates against the Verlet skin (N = 1000, phi = 0.55).
 2. tau_alpha (F_s(k_peak, t) = 1/e, sweeps), N = 500, at phi = 0.55 ... 0.62 (`TAU_PLAN`):
    swap (swap_fraction 0.2, restricted to |D_i - D_j| < 0.2) equilibrated from the grown state,
    then from its final state unrestricted swap and no swap (a lower bound where F_s never fell
@@ -59,6 +60,32 @@ def speed(ns, phis, moves, ref_moves):
                 rows.append(row)
                 print(f"N={n:5d} phi={phi:.2f} {kind:13s} numba {row['numba_moves_per_s']:.3g}/s  numpy "
                       f"{row['numpy_moves_per_s']:.3g}/s  x{row['speedup']:.0f}", flush=True)
+    return rows
+
+
+def skin_scan(n, phi, skins, moves):
+    """Moves/s (CPU time) of the three move kinds against the Verlet skin, one state, one run:
+    the chain is the same for every skin (tested), only the cost moves (list refreshes vs list
+    length)."""
+    from granshear.swapmc.state import DEFAULT_SKIN
+
+    p = grow(n, 3, phi, seed=1)
+    rows = []
+    for skin in skins:
+        st = MCState.from_packing(p, seed=2, skin=skin)
+        delta = tuned_run(st, 100)
+        row = dict(n=n, phi=phi, skin=float(st.skin), default=bool(abs(skin - DEFAULT_SKIN) < 1e-12))
+        for kind, sf in (("displacement", 0.0), ("swap", 1.0), ("mix", 0.2)):
+            st.run(n * 5, delta, sf)
+            c0 = st.counts.copy()
+            t = time.process_time()
+            st.run(moves, delta, sf)
+            row[kind] = moves / (time.process_time() - t)
+            row[f"refresh_per_move_{kind}"] = float((st.counts - c0)[4] / moves)
+        row["mean_list_a"], row["mean_list_b"] = float(st.nna.mean()), float(st.nn.mean())
+        rows.append(row)
+        print(f"skin {row['skin']:.2f}: displacement {row['displacement']:.3g}/s swap {row['swap']:.3g}/s "
+              f"mix {row['mix']:.3g}/s (lists A {row['mean_list_a']:.1f}, B {row['mean_list_b']:.1f})", flush=True)
     return rows
 
 
@@ -223,7 +250,7 @@ def charts(speed_rows, dyn_rows, curves, cost_row=None):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("section", choices=("speed", "tau", "cost", "classes", "charts", "quick"),
+    ap.add_argument("section", choices=("speed", "skin", "tau", "cost", "classes", "charts", "quick"),
                     help="speed: moves/s; tau: tau_alpha with/without swap at --phi (one job per phi); "
                          "cost: N=1000 phi_g=0.62 (resumable pieces); charts: merge results, draw; "
                          "quick: reduced everything (development)")
@@ -248,6 +275,24 @@ def main():
             w = csv.DictWriter(f, fieldnames=list(res["speed"][0].keys()))
             w.writeheader()
             w.writerows(res["speed"])
+    elif a.section == "skin":
+        res["skin"] = skin_scan(1000, 0.55, (0.3, 0.4, 0.5, 0.6, 0.7), 3_000_000)
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        sk = [r["skin"] for r in res["skin"]]
+        for kind in ("displacement", "swap", "mix"):
+            ax.plot(sk, [r[kind] for r in res["skin"]], "o-", label=kind)
+        ax.axhline(5e6, color="k", ls="--", lw=0.8, label="target 5e6")
+        ax.set_xlabel("Verlet skin (mean diameters)")
+        ax.set_ylabel("attempted moves / s / core")
+        ax.set_title("N = 1000, phi = 0.55", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(OUT / "bench_swapmc_skin.png", dpi=130)
     elif a.section == "tau":
         for phi in a.phi:
             row, curves = dynamics(a.n, phi, TAU_PLAN[phi])
