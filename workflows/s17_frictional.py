@@ -109,7 +109,8 @@ def main(argv=None):
     eps, sig = (avg.strain, avg.mean) if avg is not None else curves[0]
     err = avg.sem if avg is not None else None
     # NOTE: sigma itself is fitted (as in SM S6), not sigma - sigma(0): at P0 = 1e-2 the annealed
-    # packings keep a residual stress |sigma(0)| ~ 3e-3, < 3 % of sigma at eps = 1e-2 (measured)
+    # packings keep a residual stress |sigma(0)| ~ 1e-3 (measured, N = 64), against sigma ~ 0.02-4
+    # inside the fit window of the jammed curves
     try:
         nu = fit_nu(eps[1:], sig[1:], eps_min=args.eps_min, err=None if err is None else err[1:])
     except ValueError as exc:

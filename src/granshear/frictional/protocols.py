@@ -254,7 +254,8 @@ PRESETS = {
     # mu_f = 1 during our fast compressions N = 64 jams at phi_J ~ 0.764 (random loose packing),
     # far below the paper's 0.829, and such loose packings liquefy under constant-volume shear
     # (P -> 1e-8 within the first AQS steps, even with d_eps = 1e-4). The frictionless
-    # compression gives phi_J = 0.827-0.839, the paper's value, and the sheared packings harden
+    # compression gives phi_J = 0.825-0.839, the paper's value, and the sheared packings harden
+    # (nu = 2.0 +- 0.04 for the mean of seeds 0-2), though 2 of 3 unjam transiently before eps ~ 0.01
     # (docs/frictional.md "Shear hardening at N = 64"). --set mu_prepare=null gives the literal protocol.
     # NOTE: dt = 1e-3: with 0.002 the damped dynamics of these denser packings can lock into a
     # limit cycle at phi = 0.845 (seed 0, 13th annealing step: mean force 1.7e-2 after 2e6 MD steps,
