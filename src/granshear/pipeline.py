@@ -81,21 +81,25 @@ def sample_task(task: dict, path) -> dict:
 
 
 # NOTE: cost model of one sample, fitted by hand to runs made here (2-core VM, often loaded, so
-# these are upper-side figures): swap MC 0.19 ms/sweep at N = 1000 (docs/swapmc.md); one quench
-# minimisation ~0.04 s at N = 256 (N = 256 quench from a phi_g = 0.58 swap-MC state: ~820
-# minimisations in 31-68 s); one AQS step near jamming ~0.6 s at N = 256 with d_eps = 1e-3
-# (~3000 FIRE iterations, runs/fig3 demo) and ~0.07 s at P ~ 10 (benchmarks/bench_aqs.py);
-# FIRE iterations per step grow with N (~N^0.3), per-iteration cost ~N.
+# these are upper-side figures). Swap MC 0.19 ms/sweep at N = 1000 on a quiet core
+# (docs/swapmc.md), 3e-7 s per particle-sweep used (wall under load). One quench minimisation
+# 0.06 s at N = 256 (N = 256 quench from a phi_g = 0.58 swap-MC state: ~820 minimisations in
+# 31-68 s). One AQS step 0.6 s at N = 256 near jamming with d_eps = 1e-3 (~3000 FIRE
+# iterations) and 0.07 s at P ~ 10. FIRE iterations per step grow with N (~N^0.3), the cost per
+# iteration ~N. Checked against the fig3 `local` run (N = 500, d_eps = 2e-3, 48 samples,
+# 2 workers, loaded): quench 0.12-0.20 s per minimisation (model 0.14), AQS 0.8-2.0 s per step
+# at P0 = 1e-2 falling with phi_g (model 1.76), 0.20 s at P0 = 10 (model 0.21), swap MC 32-83 s
+# for 3e5 sweeps (model 45); the whole run took ~100 min against the model's 83.
 def estimate_sample_seconds(task: dict) -> float:
     """Rough single-core cost (s) of `sample_task` for ``task`` (keys of SAMPLE_DEFAULTS)."""
     t = dict(SAMPLE_DEFAULTS)
     t.update(task)
     n = t["n"]
     scale = (n / 256) ** 1.3
-    swap = 0.0 if t["phi_g"] is None else t["sweeps"] * 1.9e-7 * n
+    swap = 0.0 if t["phi_g"] is None else t["sweeps"] * 3e-7 * n
     phi_from = t["phi_start"] if t["phi_g"] is None else t["phi_g"]
     n_min = max(0.0, 0.655 - phi_from) / t["dphi0"] + 60 + (0.03 * min(1.0, t["p0"] / 10) ** 0.5) / t["dphi_p"]
-    quench = n_min * 0.04 * scale
-    per_step = 0.6 if t["p0"] < 1 else 0.1
+    quench = n_min * 0.06 * scale
+    per_step = 0.6 if t["p0"] < 1 else 0.07
     aqs = (t["max_strain"] / t["step"]) * per_step * scale * (1e-3 / t["step"]) ** -0.3
     return swap + quench + aqs
