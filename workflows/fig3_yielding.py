@@ -79,7 +79,13 @@ def analyse_group(curves, p):
     fit of the average curve fails."""
     from granshear.analysis import analyse_group as analyse
 
-    return analyse(curves, eps_min=p["eps_min"], x=p["x"], c=p["c"]).as_dict()
+    r = analyse(curves, eps_min=p["eps_min"], x=p["x"], c=p["c"]).as_dict()
+    # eps_peak: the same yield point where the fit works, else the largest point of the average
+    # curve (a cruder estimate of the peak, biased by the noise; bootstrap errors too), so that
+    # groups whose peak window is too coarsely sampled for the fit still get a number
+    rp = analyse(curves, eps_min=p["eps_min"], x=p["x"], c=p["c"], yield_fallback="raw_max").as_dict()
+    r.update(eps_peak=rp["eps_Y"], eps_peak_err=rp["eps_Y_err"], peak_method=rp["yield_method"])
+    return r
 
 
 def main(argv=None):
@@ -116,7 +122,8 @@ def main(argv=None):
         rows.append(dict(P0=p0, phi_g=pg, samples=r["n_samples"], phi_j=float(np.mean(phij)), nu=r["nu"],
                          nu_err=r["nu_err"], eps_Y=r["eps_Y"], eps_Y_err=r["eps_Y_err"], sigma_Y=r["sigma_Y"],
                          sigma_Y_err=r["sigma_Y_err"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"],
-                         yield_method=r["yield_method"], error_method=r["error_method"]))
+                         yield_method=r["yield_method"], error_method=r["error_method"], eps_peak=r["eps_peak"],
+                         eps_peak_err=r["eps_peak_err"], peak_method=r["peak_method"]))
     with open(out / "table.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -127,7 +134,9 @@ def main(argv=None):
         ("Stress–strain curves", "Average over samples (shaded: standard error); fits sigma ~ eps^nu (dashed) in "
          f"eps >= {p['eps_min']} and sigma < {p['x']} sigma_max; yield points at sigma = {p['c']} sigma_max. "
          "Errors of nu, eps_Y, sigma_Y: bootstrap over samples (nu: or the fit's standard error if larger; "
-         "error_method 'fit': fewer than 3 samples); eps_b: mean +- SEM of the single-curve breaking points.",
+         "error_method 'fit': fewer than 3 samples); eps_peak: eps_Y where the fit works, else the largest "
+         "point of the average curve (peak_method 'raw max'; cruder, biased up by the noise), bootstrap errors; "
+         "eps_b: mean +- SEM of the single-curve breaking points.",
          [figs[0]]),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
     ])
@@ -142,7 +151,7 @@ def claim(rows) -> str:
     for p0 in sorted({r["P0"] for r in rows}):
         rs = sorted([r for r in rows if r["P0"] == p0], key=lambda r: r["phi_g"])
         pg = np.array([r["phi_g"] for r in rs])
-        for key in ("nu", "eps_Y", "eps_b"):
+        for key in ("nu", "eps_Y", "eps_peak", "eps_b"):
             y = np.array([r[key] for r in rs])
             e = np.array([r[f"{key}_err"] for r in rs])
             ok = np.isfinite(y)
