@@ -5,6 +5,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 WF = Path(__file__).resolve().parents[1] / "workflows"
@@ -148,3 +149,30 @@ def test_fig4_unjammed_snapshots_are_lower_bounds(tmp_path):
     assert f4.plot_phi_j(plt.subplots()[1], {0.6: {**groups[0.6], "eps_lower": np.array([]),
                                                    "phi_j_lower": np.array([])}}, p) == []
     plt.close("all")
+
+
+def _peak_curve(e, nu=2.0, b=0.15, p=4):
+    return 10.0 * e**nu * np.exp(-((e / b) ** p))
+
+
+def test_fig3_eps_peak_and_claim():
+    """fig3_yielding's table: eps_peak equals the peak fit where it works and falls back to the
+    (labelled) raw maximum of the average curve where the peak window is too coarsely sampled;
+    the verdict reads falling / flat trends off the table with their errors."""
+    mod = load("fig3_yielding")
+    p = mod.PRESETS["small"]
+    rng = np.random.default_rng(0)
+    fine = np.linspace(0, 0.3, 301)
+    curves = [(fine, _peak_curve(fine) * (1 + 0.002 * rng.standard_normal(fine.size))) for _ in range(4)]
+    r = mod.analyse_group(curves, p)
+    e_true = 0.15 * (2 / 4) ** 0.25  # the maximum of the curve
+    assert r["yield_method"] == "fit" and r["peak_method"] == "fit"
+    assert r["eps_peak"] == r["eps_Y"] and abs(r["eps_Y"] - e_true) < 0.02
+    coarse = np.linspace(0, 0.3, 31)  # ~4 points within 0.9 sigma_max: the fit refuses
+    r = mod.analyse_group([(coarse, _peak_curve(coarse) * (1 + 0.01 * rng.standard_normal(31))) for _ in range(4)], p)
+    assert r["yield_method"] == "none" and np.isnan(r["eps_Y"])
+    assert r["peak_method"] == "raw max" and abs(r["eps_peak"] - e_true) <= 0.011
+    rows = [dict(P0=0.01, phi_g=g, nu=2.0, nu_err=0.1, eps_Y=0.3 - 2 * g + 1.0, eps_Y_err=0.005,
+                 eps_peak=0.2, eps_peak_err=0.01, eps_b=0.2, eps_b_err=0.01) for g in (0.60, 0.62, 0.64)]
+    v = mod.claim(rows)
+    assert "eps_Y falls" in v and "nu is flat" in v and "eps_peak is flat" in v
