@@ -225,6 +225,15 @@ def test_resume_is_bit_for_bit(tmp_path):
     np.testing.assert_array_equal(stored.positions, full.packing.positions)
     assert sb.run_attrs("r")["complete"]
     assert stored.info["provenance"]["params"]["phi"] == 0.50
+    # a checkpoint resumes under another skin (the chain does not depend on it): same result
+    sc = Store(tmp_path / "c.h5")
+    equilibrate(300, 3, 0.55, 200, store=sc, run_name="r", stop_after=120, skin=0.45, **kw)
+    ref = equilibrate(300, 3, 0.55, 200, skin=0.3, **kw)
+    res = equilibrate(300, 3, 0.55, 200, store=sc, run_name="r", resume=True, skin=0.3, **kw)
+    np.testing.assert_array_equal(res.packing.positions, ref.packing.positions)
+    assert res.compressibility == ref.compressibility
+    with pytest.raises(ValueError, match="parameters differ"):
+        equilibrate(300, 3, 0.56, 200, store=sc, run_name="r", resume=True, **kw)
 
 
 def test_bad_input_clear_errors():

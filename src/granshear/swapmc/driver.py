@@ -313,7 +313,9 @@ def _save_checkpoint(store, name, st, t, delta, xi_max, prod0, hist, hcnt, corr,
 def _load_checkpoint(store, name, params):
     attrs = store.run_attrs(name)
     old = attrs["params"]
-    diff = {k: (old.get(k), v) for k, v in params.items() if old.get(k) != v}
+    # NOTE: the skin is not compared: the chain does not depend on it (tested), only the speed,
+    # so a checkpoint resumes under another skin (e.g. a changed default)
+    diff = {k: (old.get(k), v) for k, v in params.items() if old.get(k) != v and k != "skin"}
     if diff:
         raise ValueError(f"cannot resume run '{name}': parameters differ {diff}")
     if attrs.get("complete"):
