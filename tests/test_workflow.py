@@ -2,6 +2,7 @@
 the per-sample pipeline reuses finished stages."""
 import json
 
+import numpy as np
 import pytest
 
 from granshear.pipeline import sample_task
@@ -58,3 +59,25 @@ def test_sample_pipeline_reuses_finished_stages(tmp_path):
     assert b["phi_j"] == a["phi_j"] and b["stress_max"] == a["stress_max"] and b["n_steps"] == 10
     with pytest.raises(ValueError, match="unknown sample parameter"):
         sample_task(dict(task, bogus=1), tmp_path / "t.h5")
+
+
+def test_shared_preparation_is_the_same_chain(tmp_path):
+    """A sample started from a shared swap-MC preparation (task key ``prep``, as fig3 does for
+    its P0 values) equals the sample that runs the chain itself, bit for bit; a preparation made
+    with other parameters is not used."""
+    from granshear.pipeline import prepare_task
+
+    base = dict(n=32, d=3, phi_g=0.50, sweeps=200, seed=3, max_strain=0.004, step=2e-3, dphi0=1e-3, dphi_min=1e-5,
+                dphi_p=1e-3)
+    prepare_task(dict(key="p", **{k: base[k] for k in ("n", "d", "phi_g", "sweeps", "seed")}), tmp_path / "p.h5")
+    own = sample_task(dict(base, key="a"), tmp_path / "a.h5")
+    shared = sample_task(dict(base, key="b", prep=str(tmp_path / "p.h5")), tmp_path / "b.h5")
+    sa, sb = Store(tmp_path / "a.h5", create=False), Store(tmp_path / "b.h5", create=False)
+    np.testing.assert_array_equal(sa.read_packing("swapmc").positions, sb.read_packing("swapmc").positions)
+    assert sb.run_attrs("swapmc")["copied_from"] == str(tmp_path / "p.h5")
+    assert "copied_from" not in sa.run_attrs("swapmc")
+    assert shared["phi_j"] == own["phi_j"] and shared["stress_max"] == own["stress_max"]
+    assert shared["compressibility"] == own["compressibility"]
+    other = sample_task(dict(base, key="c", sweeps=100, prep=str(tmp_path / "p.h5")), tmp_path / "c.h5")
+    assert "copied_from" not in Store(tmp_path / "c.h5", create=False).run_attrs("swapmc")
+    assert other["compressibility"] != own["compressibility"]

@@ -53,11 +53,38 @@ PRESETS = {
 
 
 def estimate_core_seconds(p: dict) -> float:
-    """Sum of `granshear.pipeline.estimate_sample_seconds` over the preset's samples (a cost model
-    fitted to runs made here; see its NOTE)."""
-    from granshear.pipeline import estimate_sample_seconds
+    """Sum of `granshear.pipeline.estimate_sample_seconds` over the preset's samples plus one
+    swap-MC preparation per (phi_g, seed), shared by the P0 values (a cost model fitted to runs
+    made here; see its NOTE)."""
+    from granshear.pipeline import estimate_prep_seconds, estimate_sample_seconds
 
-    return sum(estimate_sample_seconds({k: v for k, v in t.items() if k != "key"}) for t in tasks_for(p))
+    tasks = tasks_for(p)
+    preps = {prep_key(t): t for t in tasks}
+    return (sum(estimate_sample_seconds(dict({k: v for k, v in t.items() if k != "key"}, prep="shared"))
+                for t in tasks) + sum(estimate_prep_seconds({k: v for k, v in t.items() if k != "key"})
+                                      for t in preps.values()))
+
+
+def prep_key(t: dict) -> str:
+    """Name of the swap-MC preparation a sample starts from (shared by its P0 values)."""
+    return f"prep_phig{t['phi_g']:g}_s{t['seed']}"
+
+
+def with_shared_preps(tasks: list, out: Path, run) -> list:
+    """Run (or reuse) one swap-MC preparation per (phi_g, seed) into ``out/prep/`` for the
+    samples not finished yet, and point their tasks at it (task key ``prep``): the P0 = 1e-2 and
+    P0 = 10 samples of one (phi_g, seed) start from the same state without repeating the chain.
+    ``run(fn, tasks, out_dir, run_name)`` fans out (the scene's ensemble)."""
+    from granshear.ensemble import sample_is_complete
+    from granshear.pipeline import PREP_KEYS, prepare_task
+
+    todo = {}
+    for t in tasks:
+        if t.get("phi_g") is not None and not sample_is_complete(out / "samples" / f"{t['key']}.h5", "sample"):
+            todo.setdefault(prep_key(t), dict({k: t[k] for k in PREP_KEYS if k in t}, key=prep_key(t)))
+    if todo:
+        run(prepare_task, list(todo.values()), out / "prep", "sample")
+    return [dict(t, prep=str(out / "prep" / f"{prep_key(t)}.h5")) if prep_key(t) in todo else t for t in tasks]
 
 
 def tasks_for(p: dict) -> list:
@@ -106,8 +133,13 @@ def main(argv=None):
         return 0
     out = prepare_out(args.out, p)
     t0 = time.perf_counter()
-    summaries = run_ensemble(sample_task, tasks, out / "samples", serial=args.serial, n_workers=args.workers,
-                             scheduler=args.scheduler, run_name="sample")
+
+    def run(fn, ts, where, run_name):
+        return run_ensemble(fn, ts, where, serial=args.serial, n_workers=args.workers, scheduler=args.scheduler,
+                            run_name=run_name)
+
+    tasks = with_shared_preps(tasks, out, run)
+    summaries = run(sample_task, tasks, out / "samples", "sample")
     print(f"samples done in {time.perf_counter() - t0:.0f} s")
     groups = {}
     for t in tasks:

@@ -15,12 +15,59 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["sample_task", "SAMPLE_DEFAULTS"]
+__all__ = ["sample_task", "prepare_task", "SAMPLE_DEFAULTS", "PREP_KEYS"]
 
 SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
-    step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(),
+    step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
 )
+#: the task keys that fix the swap-MC preparation (samples equal in these share one state)
+PREP_KEYS = ("n", "d", "phi_g", "sweeps", "seed", "swap_fraction", "swap_window")
+
+
+def _swapmc_params(t: dict) -> dict:
+    """The swap-MC run parameters a task implies (as `equilibrate` stores them)."""
+    return dict(n=int(t["n"]), d=int(t["d"]), phi=float(t["phi_g"]), sweeps=int(t["sweeps"]), seed=int(t["seed"]),
+                swap_fraction=float(t["swap_fraction"]), swap_window=t["swap_window"])
+
+
+def _equilibrate_into(st, t: dict):
+    from .swapmc import equilibrate
+
+    return equilibrate(t["n"], t["d"], float(t["phi_g"]), int(t["sweeps"]), seed=int(t["seed"]),
+                       swap_fraction=t["swap_fraction"], swap_window=t["swap_window"], store=st, run_name="swapmc",
+                       checkpoint_every=max(10, (int(t["sweeps"]) // 10) // 10 * 10), resume=True).packing
+
+
+def _complete_swapmc(st, t: dict) -> bool:
+    """True if store ``st`` holds a complete swap-MC run made with the parameters of task ``t``."""
+    if not (st.has_run("swapmc") and st.run_attrs("swapmc").get("complete")):
+        return False
+    old = st.run_attrs("swapmc")["params"]
+    return all(old.get(k) == v for k, v in _swapmc_params(t).items())
+
+
+def prepare_task(task: dict, path) -> dict:
+    """The swap-MC preparation alone (resumable) into the store at ``path``: run ``swapmc`` and a
+    ``sample`` run with its summary. Samples equal in `PREP_KEYS` but for P0 (fig3: P0 = 1e-2 and
+    10) then start from this one state (task key ``prep``) instead of repeating the same chain."""
+    from .store import Store
+
+    t = dict(SAMPLE_DEFAULTS)
+    t.update({k: v for k, v in task.items() if k != "key"})
+    if t["phi_g"] is None:
+        raise ValueError("prepare_task needs phi_g (a swap-MC preparation)")
+    st = Store(path)
+    t0 = time.perf_counter()
+    if not _complete_swapmc(st, t):
+        _equilibrate_into(st, t)
+    a = st.run_attrs("swapmc")["result"]
+    summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], n=t["n"], d=t["d"],
+                   compressibility=a.get("compressibility"), n_tau=a.get("n_tau"),
+                   lasted_many_tau=a.get("lasted_many_tau"), wall_time=time.perf_counter() - t0)
+    st.create_run("sample", "prepare", {k: t[k] for k in PREP_KEYS}, overwrite=True)
+    st.finish_run("sample", summary)
+    return summary
 
 
 def sample_task(task: dict, path) -> dict:
@@ -45,16 +92,15 @@ def sample_task(task: dict, path) -> dict:
         start = random_packing(t["n"], t["d"], t["phi_start"], seed=t["seed"])
         summary["preparation"] = f"random at phi = {t['phi_start']}"
     else:
-        from .swapmc import equilibrate
-
         if st.has_run("swapmc") and st.run_attrs("swapmc").get("complete"):
             start = st.read_packing("swapmc")
         else:
-            res = equilibrate(t["n"], t["d"], float(t["phi_g"]), int(t["sweeps"]), seed=int(t["seed"]),
-                              swap_fraction=t["swap_fraction"], swap_window=t["swap_window"], store=st,
-                              run_name="swapmc",
-                              checkpoint_every=max(10, (int(t["sweeps"]) // 10) // 10 * 10), resume=True)
-            start = res.packing
+            prep = Store(t["prep"], create=False) if t["prep"] and Path(t["prep"]).is_file() else None
+            if prep is not None and _complete_swapmc(prep, t):
+                st.copy_run_from(prep, "swapmc")  # the shared preparation (same chain)
+                start = st.read_packing("swapmc")
+            else:
+                start = _equilibrate_into(st, t)
         a = st.run_attrs("swapmc")["result"]
         summary.update(compressibility=a.get("compressibility"), n_tau=a.get("n_tau"),
                        lasted_many_tau=a.get("lasted_many_tau"), preparation=f"swap MC at phi_g = {t['phi_g']}")
@@ -90,13 +136,21 @@ def sample_task(task: dict, path) -> dict:
 # 2 workers, loaded): quench 0.12-0.20 s per minimisation (model 0.14), AQS 0.8-2.0 s per step
 # at P0 = 1e-2 falling with phi_g (model 1.76), 0.20 s at P0 = 10 (model 0.21), swap MC 32-83 s
 # for 3e5 sweeps (model 45); the whole run took ~100 min against the model's 83.
+def estimate_prep_seconds(task: dict) -> float:
+    """Rough single-core cost (s) of the swap-MC preparation of ``task`` (0 for a random start)."""
+    t = dict(SAMPLE_DEFAULTS)
+    t.update(task)
+    return 0.0 if t["phi_g"] is None else t["sweeps"] * 3e-7 * t["n"]
+
+
 def estimate_sample_seconds(task: dict) -> float:
-    """Rough single-core cost (s) of `sample_task` for ``task`` (keys of SAMPLE_DEFAULTS)."""
+    """Rough single-core cost (s) of `sample_task` for ``task`` (keys of SAMPLE_DEFAULTS); a task
+    with a shared preparation (``prep``) does not count it (see `estimate_prep_seconds`)."""
     t = dict(SAMPLE_DEFAULTS)
     t.update(task)
     n = t["n"]
     scale = (n / 256) ** 1.3
-    swap = 0.0 if t["phi_g"] is None else t["sweeps"] * 3e-7 * n
+    swap = 0.0 if t["prep"] else estimate_prep_seconds(t)
     phi_from = t["phi_start"] if t["phi_g"] is None else t["phi_g"]
     n_min = max(0.0, 0.655 - phi_from) / t["dphi0"] + 60 + (0.03 * min(1.0, t["p0"] / 10) ** 0.5) / t["dphi_p"]
     quench = n_min * 0.06 * scale

@@ -181,6 +181,22 @@ class Store:
                     out[k] = v.item() if hasattr(v, "item") else v
             return out
 
+    def copy_run_from(self, other: "Store", name: str):
+        """Copy run ``name`` and its packing ``/packings/<name>`` (if any) from another store
+        (e.g. a preparation shared by several samples), replacing those here; the copy's attrs
+        record ``copied_from`` (the other store's path)."""
+        _check_name(name, "run")
+        with other.read() as src:
+            if f"runs/{name}" not in src:
+                raise KeyError(f"{other.path} has no run '{name}'")
+            with self.transaction() as f:
+                for grp in ("runs", "packings"):
+                    if f"{grp}/{name}" in src:
+                        if f"{grp}/{name}" in f:
+                            del f[f"{grp}/{name}"]
+                        src.copy(src[f"{grp}/{name}"], f.require_group(grp), name=name)
+                f[f"runs/{name}"].attrs["copied_from"] = str(other.path)
+
     def create_run(self, name: str, kind: str, params: dict, overwrite: bool = False,
                    provenance_: Optional[dict] = None):
         """Start a run group (attrs params/provenance, complete=False)."""
