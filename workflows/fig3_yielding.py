@@ -15,7 +15,7 @@ Presets (--preset; override any key with --set KEY=VALUE or --config FILE.toml):
           sized for one 2-core machine in about 2 hours (N = 1000 would need ~13 core-hours)
   paper : N = 8000, 96 samples per phi_g, d_eps = 1e-4 (the paper's Fig. 3): a cluster job
 
-Outputs in --out: samples/*.h5 (one store per sample), fig3a_stress_strain.png,
+Outputs in --out: prep/*.h5 (one swap-MC preparation per (phi_g, seed)), samples/*.h5 (one store per sample), fig3a_stress_strain.png,
 fig3b_yield_vs_nu.png, fig3c_delta_eps_Y.png, figS7_nu_vs_x.png, figS8_c_dependence.png,
 table.csv, summary.json, report.md.
 """
