@@ -219,6 +219,16 @@ def _cell_of(i, ref, box, ncell3, d):
     return (cz * ny + cy) * nx + cx
 
 
+@nb.njit(inline="always", cache=True)
+def _wrap_cell(k, n):
+    """Neighbour cell index k (k in [-1, n]) wrapped into [0, n) and the image it lies in (-1, 0, 1)."""
+    if k < 0:
+        return k + n, -1.0
+    if k >= n:
+        return k - n, 1.0
+    return k, 0.0
+
+
 @nb.njit(cache=True)
 def _collect(i, ref, box, d, rc2, ncell3, cmem, ccnt, out, osh):
     """Indices j != i with |ref_i - ref_j| < rc (min image) into ``out`` and their image shifts
@@ -259,32 +269,11 @@ def _collect(i, ref, box, d, rc2, ncell3, cmem, ccnt, out, osh):
     mx, my, mz = ref[i, 6], ref[i, 7], ref[i, 8]
     zr = 1 if d == 3 else 0
     for oz in range(-zr, zr + 1):
-        kz = cz + oz
-        fz = 0.0
-        if kz < 0:
-            kz += nz
-            fz = -1.0
-        elif kz >= nz:
-            kz -= nz
-            fz = 1.0
+        kz, fz = _wrap_cell(cz + oz, nz)
         for oy in range(-1, 2):
-            ky = cy + oy
-            fy = 0.0
-            if ky < 0:
-                ky += ny
-                fy = -1.0
-            elif ky >= ny:
-                ky -= ny
-                fy = 1.0
+            ky, fy = _wrap_cell(cy + oy, ny)
             for ox in range(-1, 2):
-                kx = cx + ox
-                fx = 0.0
-                if kx < 0:
-                    kx += nx
-                    fx = -1.0
-                elif kx >= nx:
-                    kx -= nx
-                    fx = 1.0
+                kx, fx = _wrap_cell(cx + ox, nx)
                 cc = (kz * ny + ky) * nx + kx
                 ox_ = fx * Lx
                 oy_ = fy * Ly
@@ -317,6 +306,36 @@ def _drop(i, lst, sh, ln, j):
             return
 
 
+@nb.njit(inline="always", cache=True)
+def _within_a(i, q, xd, skin, ref, nbr, nsh):
+    """True if entry q of i's list B is within the list-A cutoff (D_i + D_j)/2 + skin (references)."""
+    j = nbr[i, q]
+    c = 0.5 * (xd[i, 3] + xd[j, 3]) + skin
+    dx = ref[i, 0] - ref[j, 0] - nsh[i, q, 0]
+    dy = ref[i, 1] - ref[j, 1] - nsh[i, q, 1]
+    dz = ref[i, 2] - ref[j, 2] - nsh[i, q, 2]
+    return dx * dx + dy * dy + dz * dz < c * c
+
+
+@nb.njit(inline="always", cache=True)
+def _push_a(i, q, nbr, nsh, nba, ash, nna):
+    """Append the pair of entry q of i's list B to both lists A (with its image shift).
+    Returns False (nothing written) if either list is full."""
+    j = nbr[i, q]
+    capa = nba.shape[1]
+    a, b = nna[i], nna[j]
+    if a >= capa or b >= capa:
+        return False
+    nba[i, a] = j
+    nba[j, b] = i
+    for t in range(3):
+        ash[i, a, t] = nsh[i, q, t]
+        ash[j, b, t] = -nsh[i, q, t]
+    nna[i] = a + 1
+    nna[j] = b + 1
+    return True
+
+
 @nb.njit(cache=True)
 def _refresh_a(i, xd, skin, ref, nbr, nsh, nn, nba, ash, nna):
     """Recompute the tight list A of i from its list B: j in A_i <=> |ref_i - ref_j| <
@@ -324,31 +343,10 @@ def _refresh_a(i, xd, skin, ref, nbr, nsh, nn, nba, ash, nna):
     Returns False on overflow (lists then inconsistent: re-initialise)."""
     for q in range(nna[i]):
         _drop(i, nba, ash, nna, nba[i, q])
-    capa = nba.shape[1]
-    Di = xd[i, 3]
-    cnt = 0
+    nna[i] = 0
     for q in range(nn[i]):
-        j = nbr[i, q]
-        c = 0.5 * (Di + xd[j, 3]) + skin
-        dx = ref[i, 0] - ref[j, 0] - nsh[i, q, 0]
-        dy = ref[i, 1] - ref[j, 1] - nsh[i, q, 1]
-        dz = ref[i, 2] - ref[j, 2] - nsh[i, q, 2]
-        if dx * dx + dy * dy + dz * dz < c * c:
-            m = nna[j]
-            if cnt >= capa or m >= capa:
-                nna[i] = cnt
-                return False
-            nba[i, cnt] = j
-            ash[i, cnt, 0] = nsh[i, q, 0]
-            ash[i, cnt, 1] = nsh[i, q, 1]
-            ash[i, cnt, 2] = nsh[i, q, 2]
-            cnt += 1
-            nba[j, m] = i
-            ash[j, m, 0] = -nsh[i, q, 0]
-            ash[j, m, 1] = -nsh[i, q, 1]
-            ash[j, m, 2] = -nsh[i, q, 2]
-            nna[j] = m + 1
-    nna[i] = cnt
+        if _within_a(i, q, xd, skin, ref, nbr, nsh) and not _push_a(i, q, nbr, nsh, nba, ash, nna):
+            return False
     return True
 
 
@@ -360,29 +358,12 @@ def _grow_a(k, xd, skin, ref, nbr, nsh, nn, nba, ash, nna, mark):
     ``mark`` all -1 on entry and exit. Returns False on overflow (re-initialise)."""
     for q in range(nna[k]):
         mark[nba[k, q]] = 1
-    capa = nba.shape[1]
-    Dk = xd[k, 3]
     ok = True
     for q in range(nn[k]):
-        j = nbr[k, q]
-        if mark[j] >= 0:
-            continue
-        c = 0.5 * (Dk + xd[j, 3]) + skin
-        dx = ref[k, 0] - ref[j, 0] - nsh[k, q, 0]
-        dy = ref[k, 1] - ref[j, 1] - nsh[k, q, 1]
-        dz = ref[k, 2] - ref[j, 2] - nsh[k, q, 2]
-        if dx * dx + dy * dy + dz * dz < c * c:
-            a, b = nna[k], nna[j]
-            if a >= capa or b >= capa:
+        if mark[nbr[k, q]] < 0 and _within_a(k, q, xd, skin, ref, nbr, nsh):
+            if not _push_a(k, q, nbr, nsh, nba, ash, nna):
                 ok = False
                 break
-            nba[k, a] = j
-            nba[j, b] = k
-            for t in range(3):
-                ash[k, a, t] = nsh[k, q, t]
-                ash[j, b, t] = -nsh[k, q, t]
-            nna[k] = a + 1
-            nna[j] = b + 1
     for q in range(nna[k]):
         mark[nba[k, q]] = -1
     return ok
@@ -420,26 +401,11 @@ def init_lists(xd, box, d, rc, skin, ncell3, cmem, ccnt, cell, slot, ref, nbr, n
             nsh[i, q, 2] = tsh[q, 2]
         nn[i] = m
     nna[:] = 0
-    capa = nba.shape[1]
     for i in range(n):
         for q in range(nn[i]):
-            j = nbr[i, q]
-            if j > i:
-                c = 0.5 * (xd[i, 3] + xd[j, 3]) + skin
-                dx = ref[i, 0] - ref[j, 0] - nsh[i, q, 0]
-                dy = ref[i, 1] - ref[j, 1] - nsh[i, q, 1]
-                dz = ref[i, 2] - ref[j, 2] - nsh[i, q, 2]
-                if dx * dx + dy * dy + dz * dz < c * c:
-                    if nna[i] >= capa or nna[j] >= capa:
-                        return False
-                    a, b = nna[i], nna[j]
-                    nba[i, a] = j
-                    nba[j, b] = i
-                    for k in range(3):
-                        ash[i, a, k] = nsh[i, q, k]
-                        ash[j, b, k] = -nsh[i, q, k]
-                    nna[i] = a + 1
-                    nna[j] = b + 1
+            if nbr[i, q] > i and _within_a(i, q, xd, skin, ref, nbr, nsh):
+                if not _push_a(i, q, nbr, nsh, nba, ash, nna):
+                    return False
     return True
 
 
