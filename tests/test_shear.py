@@ -395,3 +395,20 @@ def test_cli_shear_cycle_decompress(tmp_path, capsys):
     assert st.run_attrs("dj")["result"]["phi_j"] > 0.8
     out = capsys.readouterr().out
     assert "phi_j" in out
+
+
+def test_stored_run_refuses_another_kind(tmp_path):
+    """The shared store/resume check (aqs, cycle, decompression, frictional pipeline): a run of
+    another kind under the same name is refused, the same kind resumes."""
+    from granshear.packing import random_packing
+    from granshear.shear import _stored_run
+    from granshear.store import Store
+
+    p = random_packing(8, 2, 0.5, seed=0)
+    st = Store(tmp_path / "s.h5")
+    st.create_run("r", "aqs", {"a": 1})
+    st.append_log("r", {}, snapshots={"initial": p})
+    with pytest.raises(ValueError, match="of kind 'aqs', not 'frictional_aqs'"):
+        _stored_run(st, "r", {"a": 1}, p, resume=True, overwrite=False, kind="frictional_aqs")
+    _, attrs, _ = _stored_run(st, "r", {"a": 1}, p, resume=True, overwrite=False, kind="aqs")
+    assert attrs["kind"] == "aqs"

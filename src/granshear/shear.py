@@ -322,10 +322,11 @@ class _Recorder:
             self.writer.flush(**kw)
 
 
-def _stored_run(store, run, run_params, packing, resume, overwrite):
+def _stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
     """The store of a runner and its run: (Store, attrs of an existing run to continue or None
     when it is to be created, overwrite). Refuses a run started with other parameters or from
-    another packing, and an existing run without resume/overwrite."""
+    another packing (or, if ``kind`` is given, of another kind), and an existing run without
+    resume/overwrite. Used by aqs/cycle/decompress_to_jamming and the frictional pipeline."""
     from .store import Store
 
     st = store if isinstance(store, Store) else Store(store)
@@ -339,6 +340,8 @@ def _stored_run(store, run, run_params, packing, resume, overwrite):
     if not resume:
         raise FileExistsError(f"{st.path}: run '{run}' exists; pass resume=True to continue it or "
                               "overwrite=True to replace it")
+    if kind is not None and attrs.get("kind") != kind:
+        raise ValueError(f"{st.path}: run '{run}' is of kind {attrs.get('kind')!r}, not {kind!r}")
     old, new = attrs["params"], _jsonable(run_params)
     if old != new:
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))

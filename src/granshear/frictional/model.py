@@ -291,7 +291,7 @@ class FrictionalSession(LammpsSession):
                 or np.abs(d).max() > 1e-9 * L.max()):
             raise ValueError("the restart and the packing given with it are different states (box, tilt or "
                              "positions differ): pass the packing stored with the checkpoint")
-        if not np.allclose(np.sort(self._by_id_1d("radius") * 2), np.sort(packing.diameters), rtol=1e-12):
+        if not np.allclose(np.sort(self._by_id("radius", 1) * 2), np.sort(packing.diameters), rtol=1e-12):
             raise ValueError("the restart and the packing have different diameters")
 
     def checkpoint(self) -> bytes:
@@ -316,15 +316,7 @@ class FrictionalSession(LammpsSession):
         return self._by_id("omega", 3)[:, 2]
 
     def masses(self) -> np.ndarray:
-        return self._by_id_1d("rmass")
-
-    def _by_id_1d(self, name):
-        nlocal = self.lmp.extract_global("nlocal")
-        ids = np.array(self.lmp.numpy.extract_atom("id")[:nlocal])
-        arr = np.array(self.lmp.numpy.extract_atom(name)[:nlocal])
-        out = np.empty_like(arr)
-        out[ids - 1] = arr
-        return out
+        return self._by_id("rmass", 1)
 
     def mean_torque(self) -> float:
         return float(self.lmp.numpy.extract_compute("tmean", 0, 0))

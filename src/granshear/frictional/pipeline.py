@@ -20,13 +20,12 @@ curve to round-off (tests/test_frictional.py: stress within 1e-9 relative).
 """
 from __future__ import annotations
 
-import json
 import time
 from typing import Optional
 
 import numpy as np
 
-from ..provenance import provenance, to_jsonable
+from ..provenance import provenance
 from .model import FrictionalModel, FrictionalSession, frictional_packing
 from .protocols import (LOG_COLUMNS, FrictionalProtocol, _columns, _measure, compress, cyclic_anneal,
                         decompress_to_pressure, iter_strain_path, jamming_fraction)
@@ -37,40 +36,18 @@ STAGE_CODES = {"compressed": 1, "annealed": 2, "decompressed": 3, "shearing": 4}
 _ANNEAL_COLUMNS = LOG_COLUMNS + ("cycle",)
 
 
-def _norm(x):
-    return json.loads(json.dumps(to_jsonable(x), sort_keys=True))
-
-
 class _Checkpoints:
     """The run in the store: creation or resume checks, reading and writing checkpoints."""
 
     def __init__(self, store, run, params, start, overwrite, resume):
-        from ..store import Store
+        from ..shear import _stored_run
 
-        self.st = store if isinstance(store, Store) else Store(store)
-        if not run:
-            raise ValueError("run (the name of the run in the store) is required when store is given")
+        self.st, attrs, overwrite = _stored_run(store, run, params, start, resume, overwrite, kind="frictional_aqs")
         self.run = run
         self.state = None
         self.complete = False
         st = self.st
-        if st.has_run(run) and not overwrite and "initial" not in st.run_packings(run):
-            overwrite = True  # killed between creating the run and storing its start: nothing to keep
-        if st.has_run(run) and not overwrite:
-            attrs = st.run_attrs(run)
-            if not resume:
-                raise FileExistsError(f"{st.path}: run '{run}' exists; pass resume=True to continue it or "
-                                      "overwrite=True to replace it")
-            if attrs.get("kind") != "frictional_aqs":
-                raise ValueError(f"{st.path}: run '{run}' is of kind {attrs.get('kind')!r}, not 'frictional_aqs'")
-            old, new = attrs["params"], _norm(params)
-            if old != new:
-                diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-                raise ValueError(f"{st.path}: run '{run}' was started with other parameters (differ: {diff}); "
-                                 "use another run name or overwrite=True")
-            init = st.read_run_packing(run, "initial")
-            if init.n != start.n or not np.allclose(init.positions, start.positions, atol=1e-12):
-                raise ValueError(f"{st.path}: run '{run}' was started from a different packing")
+        if attrs is not None:
             self.complete = bool(attrs.get("complete"))
             arrays = st.read_arrays(run)
             if "checkpoint_stage" in arrays:
