@@ -32,6 +32,7 @@ import numpy as np
 
 from .contacts import coordination
 from .lammps_runtime import FireParams, LammpsSession, MinimizeResult, NotConvergedError
+from .minimizers import relax, resolve_minimizer as _resolve_minimizer
 from .packing import Packing
 from .provenance import provenance
 
@@ -83,46 +84,6 @@ def strain_path(waypoints: Sequence[float], step: float) -> np.ndarray:
         n = max(1, int(math.ceil(abs(b - a) / step - 1e-9)))
         out.extend(a + (b - a) * k / n for k in range(1, n + 1))
     return np.array(out)
-
-
-def relax(session: LammpsSession, params: FireParams, halt_energy_per_particle: float = -1.0,
-          cg_maxiter: Optional[int] = None) -> MinimizeResult:
-    """Minimise with ``params``; for ``min_style='cg'`` a hybrid: CG capped at ``cg_maxiter``
-    iterations (default max(2000, 20 N)), then FIRE from where CG stopped if it had not met the
-    rule. NOTE: measured here (2D, N = 64, k_v = 1e3): LAMMPS' CG met the paper's tolerance in
-    ~400 iterations on most AQS steps but stalled (line-search alpha ~ 4e-3, force stuck at
-    ~1e-2) on ~1 step in 8, around plastic events; FIRE then finishes in its usual ~2000.
-    Returns the combined `MinimizeResult` (iterations summed)."""
-    if params.min_style != "cg":
-        return session.minimize(params, halt_energy_per_particle=halt_energy_per_particle)
-    cap = cg_maxiter or max(2000, 20 * session.n)
-    p_cg = FireParams(**{**asdict(params), "maxiter": min(cap, params.maxiter), "restarts": 0})
-    r1 = session.minimize(p_cg, halt_energy_per_particle=halt_energy_per_particle, raise_on_failure=False)
-    if r1.converged:
-        return r1
-    p_f = FireParams(**{**asdict(params), "min_style": "fire"})
-    r2 = session.minimize(p_f, halt_energy_per_particle=halt_energy_per_particle)
-    r2.iterations += r1.iterations
-    r2.evaluations += r1.evaluations
-    r2.wall_time += r1.wall_time
-    r2.message = f"cg stopped on '{r1.stop_reason}' after {r1.iterations} iterations; then fire: {r2.message}"
-    return r2
-
-
-def _fire_params(minimizer, fire: dict) -> FireParams:
-    if minimizer is None:
-        p = FireParams()
-    elif isinstance(minimizer, FireParams):
-        p = FireParams(**asdict(minimizer))
-    elif isinstance(minimizer, str):
-        p = FireParams(min_style=minimizer)
-    else:
-        raise TypeError(f"minimizer must be a FireParams, a min_style string or None, got {type(minimizer).__name__}")
-    for k, v in fire.items():
-        if k not in FireParams.__dataclass_fields__:
-            raise TypeError(f"unknown minimiser parameter {k!r}; known: {sorted(FireParams.__dataclass_fields__)}")
-        setattr(p, k, v)
-    return p.validate()
 
 
 # ---------------------------------------------------------------------- one step
@@ -357,7 +318,7 @@ def _run_path(packing, waypoints, step, *, kind, k_v, pair, minimizer, fire, sto
               snapshot_every, resume, overwrite, observers, progress, flush_every, flush_seconds, relax_initial,
               halt_energy_per_particle=-1.0, eq_factor=10.0, log_path=None, stop_when=None, extra_params=None):
     _check_packing(packing)
-    params = _fire_params(minimizer, fire)
+    params = _resolve_minimizer(minimizer, **fire)
     path = strain_path(waypoints, step)
     run_params = dict(kind=kind, waypoints=[float(w) for w in waypoints], step=float(step), k_v=float(k_v),
                       pair=pair, minimizer=asdict(params), halt_energy_per_particle=float(halt_energy_per_particle),
@@ -598,7 +559,7 @@ def mechanical_anneal(packing: Packing, strain_max: float = 0.05, step: float = 
     returns that case instead, flagged ``converged=False``, compressed to P0 if ``p0`` is given
     (a still-jammed packing may already be above P0: ``pressure`` says where it is)."""
     _check_packing(packing)
-    params = _fire_params(minimizer, fire)
+    params = _resolve_minimizer(minimizer, **fire)
     if abs(total_strain(packing)) > 1e-12:
         raise ValueError("mechanical_anneal starts at eps = 0")
     path = strain_path([0.0, strain_max, -strain_max, 0.0], step)
@@ -744,7 +705,7 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
     and input required; ``max_steps`` counts all steps, stored ones included); a complete run
     is returned from the store. ``overwrite=True`` starts it again."""
     _check_packing(packing)
-    params = _fire_params(minimizer, fire)
+    params = _resolve_minimizer(minimizer, **fire)
     eps = total_strain(packing)
     rp = dict(kind="decompress", e_jam=float(e_jam), k_v=float(k_v), pair=pair, minimizer=asdict(params),
               strain=float(eps))
