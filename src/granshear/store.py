@@ -14,19 +14,23 @@ Schema (``schema_version`` = 1; see docs/schema.md for the full table):
         packings/<label>/             snapshots / end states, same layout as /packings/<name>
         arrays/<name>                 any other array (curves ...)
 
-Kill safety: every write is a transaction on a copy of the file (``<file>.tmp``) that is
-flushed, fsync'ed and atomically renamed over the original (os.replace). A kill at any moment
-leaves either the old or the new complete file, never a corrupt one. Appending per-step logs
-therefore costs one file copy per transaction: batch steps (e.g. `StepLogWriter` flushes
-every ``every`` steps or ``seconds``).
+Kill safety: every write is a transaction on a copy of the file (``<file>.tmp.<pid>.<token>``,
+unique per process) that is flushed, fsync'ed and atomically renamed over the original
+(os.replace). A kill at any moment leaves either the old or the new complete file, never a
+corrupt one. Appending per-step logs therefore costs one file copy per transaction: batch steps
+(e.g. `StepLogWriter` flushes every ``every`` steps or ``seconds``).
+One writer at a time: transactions hold the lock file ``<file>.lock`` (`granshear.storelock`),
+kept while a run is being written, so a second writing process gets `StoreLockedError` at once.
+Datasets carry fletcher32 checksums; `Store.check` reads everything back and names what is
+corrupted, and the first write of a process checks the file first (`StoreCorruptError`).
+A new store is created by its first write: a command that fails before writing leaves no file.
 Overwriting an existing packing or run raises `FileExistsError` unless ``overwrite=True``.
+See docs/reliability.md.
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import shutil
 import time
 from pathlib import Path
 from typing import Iterable, Optional
@@ -34,13 +38,16 @@ from typing import Iterable, Optional
 import h5py
 import numpy as np
 
+from . import storelock
 from .packing import Packing
 from .provenance import provenance, to_jsonable
+from .storefile import CheckReport, StoreCorruptError, StoreFile, create_dataset
+from .storelock import StoreError, StoreLockedError
 
 SCHEMA_VERSION = 1
 
-__all__ = ["Store", "StepLogWriter", "SCHEMA_VERSION"]
-
+__all__ = ["Store", "StepLogWriter", "SCHEMA_VERSION", "StoreError", "StoreLockedError", "StoreCorruptError",
+           "CheckReport"]
 
 def _json(x) -> str:
     return json.dumps(to_jsonable(x), sort_keys=True)
@@ -51,13 +58,15 @@ def _check_name(name: str, what: str):
         raise ValueError(f"{what} name must be a non-empty relative string, got {name!r}")
 
 
-class Store:
+class Store(StoreFile):
     """An HDF5 file of granshear results. Opening never truncates an existing file.
 
     >>> st = Store("runs/quickstart.h5")
     >>> st.write_packing("start", packing)
     >>> st.read_packing("start")
     """
+
+    schema_version = SCHEMA_VERSION
 
     def __init__(self, path, create: bool = True):
         self.path = Path(path)
@@ -70,59 +79,31 @@ class Store:
             except OSError as exc:
                 raise ValueError(f"{self.path} exists but is not a readable HDF5 file ({exc}); "
                                  "refusing to touch it: choose another output path") from exc
+            except Exception as exc:  # noqa: BLE001 - damaged metadata: RuntimeError etc. from h5py
+                raise StoreCorruptError(f"{self.path} cannot be opened ({type(exc).__name__}: {exc}): the file is "
+                                        f"corrupted; run `granshear info --check {self.path}`") from exc
             if v != SCHEMA_VERSION:
                 raise ValueError(f"{self.path} is not a granshear store of schema {SCHEMA_VERSION} "
                                  f"(found schema_version={v}); choose another output path")
         elif create:
-            parent = self.path.parent
-            try:
-                parent.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise PermissionError(f"cannot create the output directory {parent}: {exc}") from exc
-            if not os.access(parent, os.W_OK):
-                raise PermissionError(f"output directory {parent} is not writable: choose another output path")
-            with self.transaction() as f:
-                f.attrs["schema_version"] = SCHEMA_VERSION
-                f.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-                from . import __version__
-
-                f.attrs["granshear_version"] = __version__
+            # NOTE: the file itself is made by the first write (a failed command leaves nothing);
+            # only check now that it could be made
+            anc = self.path.parent
+            while not anc.exists() and anc != anc.parent:
+                anc = anc.parent
+            if not anc.is_dir():
+                raise PermissionError(f"cannot create the output directory {self.path.parent}: {anc} is not a "
+                                      "directory; choose another output path")
+            if not os.access(anc, os.W_OK):
+                raise PermissionError(f"output directory {anc} is not writable: choose another output path")
         else:
             raise FileNotFoundError(f"store {self.path} does not exist")
-
-    # ------------------------------------------------------------------ transactions
-    @contextlib.contextmanager
-    def transaction(self):
-        """Open a writable copy; on success it atomically replaces the file, on error it is dropped."""
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        if not os.access(self.path.parent, os.W_OK):
-            raise PermissionError(f"output directory {self.path.parent} is not writable")
-        if self.path.exists():
-            shutil.copy2(self.path, tmp)
-        else:
-            if tmp.exists():
-                tmp.unlink()
-        try:
-            with h5py.File(tmp, "a") as f:
-                yield f
-                f.flush()
-            with open(tmp, "rb+") as fh:
-                os.fsync(fh.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                tmp.unlink()
-            raise
-
-    def read(self):
-        """Read-only h5py.File (use as a context manager)."""
-        return h5py.File(self.path, "r")
 
     # ------------------------------------------------------------------ packings
     @staticmethod
     def _put_packing(g: h5py.Group, p: Packing, prov: Optional[dict] = None):
-        g.create_dataset("positions", data=p.positions)
-        g.create_dataset("diameters", data=p.diameters)
+        create_dataset(g, "positions", p.positions)
+        create_dataset(g, "diameters", p.diameters)
         g.attrs["d"] = p.d
         g.attrs["n"] = p.n
         g.attrs["box"] = p.box
@@ -170,12 +151,17 @@ class Store:
         with self.read() as f:
             return list(f.get("runs", {}))
 
+    def _run(self, f, name: str) -> h5py.Group:
+        if not isinstance(name, str) or f"runs/{name}" not in f:
+            raise KeyError(f"{self.path}: no run {name!r} (have: {list(f.get('runs', {}))})")
+        return f[f"runs/{name}"]
+
     def run_attrs(self, name: str) -> dict:
         with self.read() as f:
-            g = f[f"runs/{name}"]
+            g = self._run(f, name)
             out = {}
             for k, v in g.attrs.items():
-                if k in ("params", "provenance", "result"):
+                if k in ("params", "provenance", "result", "task"):
                     out[k] = json.loads(v)
                 else:
                     out[k] = v.item() if hasattr(v, "item") else v
@@ -190,6 +176,11 @@ class Store:
             if f"runs/{name}" not in src:
                 raise KeyError(f"{other.path} has no run '{name}'")
             with self.transaction() as f:
+                here = f.get(f"runs/{name}")
+                if here is not None and (here.attrs.get("complete") or
+                                         here.attrs.get("kind") != src[f"runs/{name}"].attrs.get("kind")):
+                    raise FileExistsError(f"{self.path}: run '{name}' (kind {here.attrs.get('kind')!r}) exists; "
+                                          "refusing to replace it with a copy")
                 for grp in ("runs", "packings"):
                     if f"{grp}/{name}" in src:
                         if f"{grp}/{name}" in f:
@@ -197,17 +188,31 @@ class Store:
                         src.copy(src[f"{grp}/{name}"], f.require_group(grp), name=name)
                 f[f"runs/{name}"].attrs["copied_from"] = str(other.path)
 
+    def set_run_attrs(self, name: str, **attrs):
+        """Set JSON attributes of a run (e.g. ``task``: what `run_ensemble` asked for)."""
+        with self.transaction() as f:
+            g = self._run(f, name)
+            for k, v in attrs.items():
+                g.attrs[k] = _json(v)
+
     def create_run(self, name: str, kind: str, params: dict, overwrite: bool = False,
                    provenance_: Optional[dict] = None):
-        """Start a run group (attrs params/provenance, complete=False)."""
+        """Start a run group (attrs params/provenance, complete=False). An existing run of that
+        name is replaced only with ``overwrite=True`` (whatever its kind); the error names both
+        kinds when they differ."""
         _check_name(name, "run")
         with self.transaction() as f:
             key = f"runs/{name}"
             if key in f:
                 if not overwrite:
-                    raise FileExistsError(f"{self.path}: run '{name}' exists; pass overwrite=True to replace it "
-                                          "(or resume it)")
+                    old = f[key].attrs.get("kind")
+                    old = old.decode() if isinstance(old, bytes) else old
+                    what = (f"a run '{name}' of kind {old!r} exists (a {kind!r} run was asked for under the same "
+                            "name)" if old != kind else f"run '{name}' exists (kind {kind!r})")
+                    raise FileExistsError(f"{self.path}: {what}; use another name or pass overwrite=True to "
+                                          "replace it (or resume it)")
                 del f[key]
+            storelock.open_session(self.path, name)
             g = f.require_group("runs").create_group(name)
             g.attrs["kind"] = kind
             g.attrs["params"] = _json(params)
@@ -223,7 +228,9 @@ class Store:
         packings and optional run arrays (replacing same-named ones: a checkpoint) in one
         transaction; updates ``last_complete_step``."""
         with self.transaction() as f:
-            g = f[f"runs/{name}"]
+            g = self._run(f, name)
+            if not g.attrs.get("complete"):
+                storelock.open_session(self.path, name)
             lg = g.require_group("log")
             lens = {len(np.atleast_1d(v)) for v in rows.values()} if rows else {0}
             if len(lens) != 1:
@@ -235,7 +242,7 @@ class Store:
                 if col not in lg:
                     if n_old:
                         raise ValueError(f"new log column '{col}' after {n_old} steps")
-                    lg.create_dataset(col, data=v, maxshape=(None,) + v.shape[1:], chunks=True)
+                    create_dataset(lg, col, v, resizable=True)
                 else:
                     ds = lg[col]
                     if ds.shape[0] != n_old:
@@ -253,7 +260,7 @@ class Store:
                 ag = g.require_group("arrays")
                 if k in ag:
                     del ag[k]
-                ag.create_dataset(k, data=np.asarray(v))
+                create_dataset(ag, k, v)
             if result is not None:
                 g.attrs["result"] = _json(result)
             if complete is not None:
@@ -261,17 +268,24 @@ class Store:
 
     def write_arrays(self, name: str, arrays: dict):
         with self.transaction() as f:
-            ag = f[f"runs/{name}"].require_group("arrays")
+            ag = self._run(f, name).require_group("arrays")
             for k, v in arrays.items():
                 if k in ag:
                     del ag[k]
-                ag.create_dataset(k, data=np.asarray(v))
+                create_dataset(ag, k, v)
 
     def finish_run(self, name: str, result: dict, snapshots: Optional[dict] = None,
-                   arrays: Optional[dict] = None):
-        """Store the final result (and end-state packings/arrays), mark the run complete."""
+                   arrays: Optional[dict] = None, packings: Optional[dict] = None):
+        """Store the final result (and end-state packings/arrays), mark the run complete, in one
+        transaction. ``packings``: {name: (Packing, provenance)} top-level packings written (and
+        replaced) with it, e.g. the state a swap-MC run publishes under its own name."""
         with self.transaction() as f:
-            g = f[f"runs/{name}"]
+            g = self._run(f, name)
+            for pname, (p, prov) in (packings or {}).items():
+                _check_name(pname, "packing")
+                if f"packings/{pname}" in f:
+                    del f[f"packings/{pname}"]
+                self._put_packing(f.require_group("packings").create_group(pname), p, prov or provenance())
             for label, p in (snapshots or {}).items():
                 sg = g.require_group("packings")
                 if label in sg:
@@ -281,22 +295,27 @@ class Store:
                 ag = g.require_group("arrays")
                 if k in ag:
                     del ag[k]
-                ag.create_dataset(k, data=np.asarray(v))
+                create_dataset(ag, k, v)
             g.attrs["result"] = _json(result)
             g.attrs["complete"] = True
+        storelock.close_session(self.path, name)
 
     def read_log(self, name: str) -> dict:
         with self.read() as f:
-            g = f[f"runs/{name}"]
+            g = self._run(f, name)
             return {k: v[()] for k, v in g.get("log", {}).items()}
 
     def read_run_packing(self, name: str, label: str) -> Packing:
         with self.read() as f:
-            return self._get_packing(f[f"runs/{name}/packings/{label}"])
+            g = self._run(f, name)
+            if label not in g.get("packings", {}):
+                raise KeyError(f"{self.path}: run '{name}' has no packing '{label}' (have: "
+                               f"{list(g.get('packings', {}))})")
+            return self._get_packing(g[f"packings/{label}"])
 
     def run_packings(self, name: str):
         with self.read() as f:
-            return list(f[f"runs/{name}"].get("packings", {}))
+            return list(self._run(f, name).get("packings", {}))
 
     def read_packing_ref(self, ref: str) -> Packing:
         """A packing by reference: ``RUN/LABEL`` (a run's snapshot or end state, when RUN is a run
@@ -304,15 +323,15 @@ class Store:
         if "/" in ref:
             run, label = ref.split("/", 1)
             if run in self.runs():
-                have = self.run_packings(run)
-                if label not in have:
-                    raise KeyError(f"{self.path}: run '{run}' has no packing '{label}' (have: {have})")
                 return self.read_run_packing(run, label)
+            if ref not in self.packings():
+                raise KeyError(f"{self.path}: no run '{run}' (have runs: {self.runs()}) and no packing '{ref}' "
+                               f"(have packings: {self.packings()})")
         return self.read_packing(ref)
 
     def read_arrays(self, name: str) -> dict:
         with self.read() as f:
-            return {k: v[()] for k, v in f[f"runs/{name}"].get("arrays", {}).items()}
+            return {k: v[()] for k, v in self._run(f, name).get("arrays", {}).items()}
 
 
 class StepLogWriter:

@@ -1,0 +1,249 @@
+"""The file layer of a granshear store: atomic transactions under the write lock, reads that
+name the store when stored data cannot be decoded, and the integrity check.
+
+Integrity check: read every object, report what cannot be read.
+
+Datasets written since schema 1 + checksums carry HDF5's ``fletcher32`` filter, so corrupted
+data bytes fail their chunk's checksum on read; corrupted metadata (object headers, heaps,
+B-trees) fails as h5py cannot decode it. `check_file` walks every group, attribute and dataset
+and collects each failure under the object's name instead of stopping at the first. Datasets of
+older stores (no checksum) and scalar datasets (HDF5 filters need chunks) are read too, but a
+flipped data byte in them cannot be detected: the report counts them.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import secrets
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from . import storelock
+from .storelock import StoreError
+
+__all__ = ["CheckReport", "StoreCorruptError", "StoreFile", "check_file", "create_dataset"]
+
+
+class StoreCorruptError(StoreError):
+    """A store (or an object in it) cannot be read back: corrupted bytes or a damaged file."""
+
+
+def create_dataset(g: h5py.Group, name: str, data, resizable: bool = False):
+    """``g.create_dataset`` with a fletcher32 checksum wherever HDF5 allows one (not scalars)."""
+    arr = np.asarray(data)
+    if arr.ndim == 0:
+        return g.create_dataset(name, data=arr)
+    kw = dict(fletcher32=True, chunks=True)
+    if resizable:
+        kw["maxshape"] = (None,) + arr.shape[1:]
+    return g.create_dataset(name, data=arr, **kw)
+
+
+@dataclass
+class CheckReport:
+    """Outcome of `check_file`: ``problems`` is a list of (object name, error text)."""
+
+    path: str
+    problems: list = field(default_factory=list)
+    datasets: int = 0
+    checksummed: int = 0
+    groups: int = 0
+    nbytes: int = 0
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def __str__(self):
+        head = (f"{self.path}: {self.groups} groups, {self.datasets} datasets ({self.checksummed} with "
+                f"fletcher32 checksums), {self.nbytes} data bytes read in {self.seconds:.3f} s")
+        if self.ok:
+            return head + ": OK"
+        lines = [head + f": {len(self.problems)} CORRUPTED object(s):"]
+        lines += [f"  {name}: {err}" for name, err in self.problems]
+        return "\n".join(lines)
+
+
+def _attrs(obj, name, rep):
+    try:
+        for k in list(obj.attrs.keys()):
+            try:
+                obj.attrs[k]
+            except Exception as exc:  # noqa: BLE001 - h5py raises OSError/RuntimeError/KeyError/...
+                rep.problems.append((f"{name} attribute {k!r}", f"{type(exc).__name__}: {exc}"))
+    except Exception as exc:  # noqa: BLE001
+        rep.problems.append((f"{name} attributes", f"{type(exc).__name__}: {exc}"))
+
+
+def _walk(g: h5py.Group, name: str, rep: CheckReport):
+    rep.groups += 1
+    _attrs(g, name, rep)
+    try:
+        keys = list(g.keys())
+    except Exception as exc:  # noqa: BLE001
+        rep.problems.append((name, f"group index unreadable: {type(exc).__name__}: {exc}"))
+        return
+    for k in keys:
+        sub = f"{name.rstrip('/')}/{k}"
+        try:
+            obj = g[k]
+        except Exception as exc:  # noqa: BLE001
+            rep.problems.append((sub, f"object header unreadable: {type(exc).__name__}: {exc}"))
+            continue
+        if isinstance(obj, h5py.Group):
+            _walk(obj, sub, rep)
+            continue
+        rep.datasets += 1
+        try:
+            rep.checksummed += bool(obj.fletcher32)
+            _attrs(obj, sub, rep)
+            v = obj[()]
+            rep.nbytes += int(getattr(v, "nbytes", 0))
+        except Exception as exc:  # noqa: BLE001
+            rep.problems.append((sub, f"{type(exc).__name__}: {exc}"))
+
+
+def check_file(path) -> CheckReport:
+    """Read every group, attribute and dataset of the HDF5 file at ``path``."""
+    t0 = time.perf_counter()
+    rep = CheckReport(str(path))
+    try:
+        with h5py.File(Path(path), "r") as f:
+            _walk(f, "/", rep)
+    except Exception as exc:  # noqa: BLE001
+        rep.problems.append(("/", f"file unreadable: {type(exc).__name__}: {exc}"))
+    rep.seconds = time.perf_counter() - t0
+    return rep
+
+
+# NOTE: real path -> (inode, mtime_ns, size) of the file as this process last committed or
+# checked it: a write whose file is unchanged since then skips the integrity check
+_KNOWN_GOOD: dict = {}
+
+
+def _stat_key(path: Path):
+    s = os.stat(path)
+    return (s.st_ino, s.st_mtime_ns, s.st_size)
+
+
+class StoreFile:
+    """Transactions, reads and the check of the HDF5 file at ``self.path`` (base of `Store`)."""
+
+    schema_version: int = 1  # of the stores it creates (set by Store)
+
+    def __repr__(self):
+        return f"Store({str(self.path)!r})"
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        """Give up this process's write lock on the store now (runs left incomplete stay resumable).
+        Also done by the operating system when the process ends."""
+        storelock.release(self.path)
+
+    # ------------------------------------------------------------------ transactions
+    def _tmp_name(self) -> Path:
+        return self.path.with_name(f"{self.path.name}.tmp.{os.getpid()}.{secrets.token_hex(4)}")
+
+    def _clear_stale_tmp(self):
+        """Remove temporary copies left by killed writers (safe: called holding the lock)."""
+        pat = re.compile(re.escape(self.path.name) + r"\.tmp(\.\d+\.[0-9a-f]+)?$")
+        for q in self.path.parent.glob(self.path.name + ".tmp*"):
+            if pat.match(q.name):
+                with contextlib.suppress(OSError):
+                    q.unlink()
+
+    def _check_before_write(self):
+        key = os.path.realpath(self.path)
+        if _KNOWN_GOOD.get(key) == _stat_key(self.path):
+            return
+        rep = check_file(self.path)
+        if not rep.ok:
+            raise StoreCorruptError(f"refusing to write to a corrupted store:\n{rep}")
+        _KNOWN_GOOD[key] = _stat_key(self.path)
+
+    @contextlib.contextmanager
+    def transaction(self):
+        """Open a writable copy; on success it atomically replaces the file, on error it is dropped.
+        Holds the store's write lock (`granshear.storelock`); the first write of a process
+        checks the file (`check`) unless it is unchanged since this process last wrote it."""
+        parent = self.path.parent
+        if not parent.exists():
+            try:
+                parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise PermissionError(f"cannot create the output directory {parent}: {exc}") from exc
+        if not os.access(parent, os.W_OK):
+            raise PermissionError(f"output directory {parent} is not writable")
+        with storelock.holding(self.path) as (_, fresh):
+            if fresh:
+                self._clear_stale_tmp()
+            new = not self.path.exists()
+            if not new:
+                self._check_before_write()
+            tmp = self._tmp_name()
+            if not new:
+                shutil.copy2(self.path, tmp)
+            try:
+                with h5py.File(tmp, "a") as f:
+                    if new:
+                        from . import __version__
+
+                        f.attrs["schema_version"] = self.schema_version
+                        f.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+                        f.attrs["granshear_version"] = __version__
+                    yield f
+                    f.flush()
+                with open(tmp, "rb+") as fh:
+                    os.fsync(fh.fileno())
+                os.replace(tmp, self.path)
+            except BaseException:
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
+                raise
+            with contextlib.suppress(OSError):
+                dfd = os.open(parent, os.O_RDONLY)
+                try:
+                    os.fsync(dfd)
+                finally:
+                    os.close(dfd)
+            _KNOWN_GOOD[os.path.realpath(self.path)] = _stat_key(self.path)
+
+    @contextlib.contextmanager
+    def read(self):
+        """Read-only h5py.File (a context manager). A store not yet written reads as empty; an
+        object that cannot be decoded raises `StoreCorruptError` naming the store."""
+        try:
+            if not self.path.exists():
+                f = h5py.File(f"granshear-empty-{id(self)}", "w", driver="core", backing_store=False)
+            else:
+                f = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise StoreCorruptError(f"{self.path} cannot be opened ({exc}); run `granshear info --check "
+                                    f"{self.path}`") from exc
+        try:
+            with f:
+                yield f
+        except (OSError, RuntimeError) as exc:
+            if isinstance(exc, (StoreError, FileNotFoundError, PermissionError)):
+                raise
+            raise StoreCorruptError(f"{self.path}: stored data cannot be read ({type(exc).__name__}: {exc}): the "
+                                    f"store is corrupted; run `granshear info --check {self.path}`") from exc
+
+    def check(self) -> CheckReport:
+        """Read every group, attribute and dataset; ``report.problems`` names each corrupted
+        object (``report.ok`` when none). Cost: one read of the whole file (see docs/reliability.md)."""
+        if not self.path.exists():
+            return CheckReport(str(self.path))
+        return check_file(self.path)
