@@ -224,14 +224,25 @@ class FireParams:
     restarts: int = 2
 
     def validate(self):
-        if not (self.tol > 0):
-            raise ValueError(f"tol (mean residual force per particle) must be > 0, got {self.tol!r}")
-        if self.dt is not None and not (self.dt > 0):
-            raise ValueError(f"dt (FIRE time step) must be > 0, got {self.dt!r}")
-        if not (self.tmax >= 1):
-            raise ValueError(f"tmax must be >= 1, got {self.tmax!r}")
-        if self.maxiter < 1:
-            raise ValueError(f"maxiter must be >= 1, got {self.maxiter!r}")
+        def num(name, ok, rng):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
+                raise ValueError(f"{name} must be a finite number {rng}, got {v!r}")
+
+        def integer(name, lo):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+
+        num("tol", lambda v: v > 0, "> 0 (mean residual force per particle)")
+        if self.dt is not None:
+            num("dt", lambda v: v > 0, "> 0 (FIRE time step)")
+        num("tmax", lambda v: v >= 1, ">= 1")
+        num("alpha0", lambda v: 0 < v < 1, "in (0, 1)")
+        num("dmax", lambda v: v > 0, "> 0")
+        integer("maxiter", 1)
+        integer("delaystep", 0)
+        integer("restarts", 0)
         if self.min_style not in ("fire", "cg", "sd", "quickmin", "hftn"):
             raise ValueError(f"min_style must be one of fire, cg, sd, quickmin, hftn; got {self.min_style!r}")
         return self
@@ -508,9 +519,11 @@ class LammpsSession:
             max_force=self.max_force(), energy_per_particle=epa, tol=p.tol, stop_reason=stop,
             wall_time=time.perf_counter() - t0)
         if not res.converged and raise_on_failure:
-            raise NotConvergedError(
-                f"minimisation did not converge: {res.message}. Try more iterations (maxiter), a smaller "
-                "dt, or min_style='fire'.", res)
+            why = (f"the iteration budget maxiter = {p.maxiter} was used up" if it >= p.maxiter else
+                   f"all {p.restarts} fresh restart(s) allowed (restarts) were used")
+            fix = (f"a larger maxiter, more restarts, or a smaller dt (now {dt:g}) or tmax (now {p.tmax:g})"
+                   if p.min_style == "fire" else f"a larger maxiter, or min_style='fire' (now {p.min_style!r})")
+            raise NotConvergedError(f"minimisation did not converge: {res.message} ({why}). Try {fix}.", res)
         return res
 
 
