@@ -24,7 +24,7 @@ def _packing_from_args(args):
             from .packing import Packing
 
             return Packing.read(path)
-        return Store(path, create=False).read_packing(name or "start")
+        return Store(path, create=False).read_packing_ref(name or "start")
     if args.distribution == "bidisperse":
         dist = BidisperseDiameters(1.4)
     else:
@@ -39,8 +39,9 @@ def cmd_quench(args):
 
     out = Path(args.out)
     store = Store(out)  # fails early (clear message) if unwritable / not a granshear store
-    if store.has_run(args.name) and not args.overwrite:
-        raise SystemExit(f"error: {out} already holds run '{args.name}'; use --name or --overwrite")
+    refuse_existing_run(store, args.name, "quench", args.overwrite)
+    if not (isinstance(args.kv, float) and np.isfinite(args.kv) and args.kv > 0):
+        raise ValueError(f"--kv (contact stiffness k_v) must be a finite number > 0, got {args.kv!r}")
     p = _packing_from_args(args)
     res = quench(p, args.p0, progress=not args.quiet, tol=args.tol, dphi0=args.dphi0, dphi_min=args.dphi_min,
                  dphi_p=args.dphi_p, e_jam=args.e_jam, k_v=args.kv, pair=args.pair,
@@ -53,10 +54,26 @@ def cmd_quench(args):
     print(f"stored in {out} as runs/{args.name}")
 
 
+def refuse_existing_run(store, name: str, kind: str, overwrite: bool, resume_hint: str = ""):
+    """Refuse (FileExistsError) a run ``name`` already in ``store`` unless ``--overwrite``; the
+    message names both kinds when the stored run is of another kind than ``kind``."""
+    if overwrite or not store.has_run(name):
+        return
+    old = store.run_attrs(name).get("kind")
+    what = (f"holds a run '{name}' of kind {old!r} (this command makes a {kind!r} run)" if old != kind
+            else f"already holds run '{name}' (kind {kind!r})")
+    raise FileExistsError(f"{store.path} {what}; use another --name{resume_hint} or --overwrite to replace it")
+
+
 def cmd_info(args):
     from .store import Store
 
     st = Store(args.store, create=False)
+    if args.check:
+        rep = st.check()
+        print(rep)
+        if not rep.ok:
+            raise SystemExit(1)
     print(f"{st.path}: packings {st.packings()}")
     for r in st.runs():
         a = st.run_attrs(r)
@@ -70,6 +87,11 @@ def cmd_export(args):
     from .store import Store
 
     path, _, name = args.source.partition(":")
+    if not name:
+        raise ValueError(f"export source {args.source!r}: name the packing, e.g. {path}:quench/p0 or {path}:start")
+    if not str(args.dest).endswith((".xyz", ".extxyz", ".data", ".lmp")):
+        raise ValueError(f"export dest {args.dest!r}: unknown format; use a .xyz/.extxyz (extended XYZ) or "
+                         ".data/.lmp (LAMMPS data) file name")
     p = Store(path, create=False).read_packing_ref(name)
     if Path(args.dest).exists() and not args.overwrite:
         raise SystemExit(f"error: {args.dest} exists; use --overwrite")
@@ -109,8 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_quench)
 
-    i = sub.add_parser("info", help="list what a store holds")
+    i = sub.add_parser("info", help="list what a store holds (--check: verify every dataset)")
     i.add_argument("store")
+    i.add_argument("--check", action="store_true",
+                   help="read every dataset back (fletcher32 checksums): name corrupted objects, exit 1 if any")
     i.set_defaults(func=cmd_info)
 
     e = sub.add_parser("export", help="export a stored packing to extended XYZ (OVITO) or a LAMMPS data file")
@@ -141,10 +165,14 @@ def main(argv=None):
     if not getattr(args, "func", None):
         ap.print_help()
         return 0
+    from .storelock import StoreError
+
     try:
         args.func(args)
-    except (ValueError, FileExistsError, PermissionError, FileNotFoundError, KeyError) as exc:
-        print(f"granshear {args.command}: error: {exc}", file=sys.stderr)
+    except (ValueError, TypeError, FileExistsError, PermissionError, FileNotFoundError, KeyError,
+            StoreError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"granshear {args.command}: error: {msg}", file=sys.stderr)
         return 2
     return 0
 
