@@ -40,7 +40,7 @@ class _Checkpoints:
     """The run in the store: creation or resume checks, reading and writing checkpoints."""
 
     def __init__(self, store, run, params, start, overwrite, resume):
-        from ..shear import _stored_run
+        from ..shear.runner import stored_run as _stored_run
 
         self.st, attrs, overwrite = _stored_run(store, run, params, start, resume, overwrite, kind="frictional_aqs")
         self.run = run

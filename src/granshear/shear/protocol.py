@@ -1,0 +1,119 @@
+"""`ShearProtocol`: every setting of a strain-path run (AQS, cyclic shear) in one object.
+
+The runner takes it whole; its `identity` (the settings that define the physics of the run,
+stored as the run's parameters and compared on resume) is the same dict the single-module
+``shear.py`` stored, so runs stored before the package split still resume. The whole protocol
+(flush and snapshot policy too) goes into the run's provenance.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass, field, fields
+from typing import Optional, Sequence
+
+import numpy as np
+
+from ..lammps_runtime import FireParams
+from ..minimizers import resolve_minimizer
+from .control import FixedSteps, StepController
+from .path import check_step
+
+__all__ = ["ShearProtocol"]
+
+
+@dataclass
+class ShearProtocol:
+    """Settings of a strain-path run (paper's Methods: steps of 1e-4, FIRE to a mean residual
+    force < 1e-11, constant volume).
+
+    step: largest strain increment (`FixedSteps`); minimizer: a `FireParams` (see
+    `granshear.minimizers`); k_v, pair: contact law and LAMMPS pair mode (`LammpsSession`);
+    halt_energy_per_particle: > 0 stops minimisations of states with E/N below it (unjammed;
+    cyclic annealing); relax_initial: minimise the input first (else an input off mechanical
+    equilibrium, mean force > eq_factor x tol, is a ValueError); flush_every / flush_seconds:
+    store rows every n steps / s; snapshot_strains / snapshot_every: packings kept.
+    """
+
+    step: float = 1e-4
+    minimizer: FireParams = field(default_factory=FireParams)
+    k_v: float = 1e3
+    pair: str = "types"
+    halt_energy_per_particle: float = -1.0
+    relax_initial: bool = False
+    eq_factor: float = 10.0
+    flush_every: int = 50
+    flush_seconds: float = 30.0
+    snapshot_strains: Sequence[float] = ()
+    snapshot_every: Optional[int] = None
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def build(cls, protocol: Optional["ShearProtocol"] = None, minimizer=None, fire: Optional[dict] = None,
+              **kw) -> "ShearProtocol":
+        """A validated protocol: a copy of ``protocol`` (never the caller's object) or the
+        defaults, with the keywords ``kw`` that differ from the defaults applied over it, and
+        the minimiser from ``minimizer``/``fire`` (`granshear.minimizers.resolve_minimizer`)."""
+        p = copy.deepcopy(protocol) if protocol is not None else cls()
+        if protocol is not None and not isinstance(protocol, cls):
+            raise TypeError(f"protocol must be a ShearProtocol, got {type(protocol).__name__}")
+        defaults = {f.name: f.default for f in fields(cls) if f.name != "minimizer"}
+        fire = dict(fire or {})
+        for k in [k for k in kw if k in FireParams.__dataclass_fields__ and k not in defaults]:
+            fire[k] = kw.pop(k)
+        for k, v in kw.items():
+            if k not in defaults:
+                raise TypeError(f"unknown shear protocol parameter {k!r}; known: {sorted(defaults)} and the "
+                                f"minimiser's {sorted(FireParams.__dataclass_fields__)}")
+            if protocol is None or not _same(v, defaults[k]):
+                setattr(p, k, v)
+        if protocol is None or minimizer is not None or fire:
+            base = minimizer if (minimizer is not None or protocol is None) else p.minimizer
+            p.minimizer = resolve_minimizer(base, **fire)
+        return p.validate()
+
+    def validate(self) -> "ShearProtocol":
+        self.step = check_step(self.step)
+        if not (isinstance(self.minimizer, FireParams)):
+            raise TypeError(f"minimizer must be a FireParams, got {type(self.minimizer).__name__}")
+        self.minimizer.validate()
+        if not (isinstance(self.k_v, (int, float, np.floating)) and math.isfinite(self.k_v) and self.k_v > 0):
+            raise ValueError(f"k_v (contact stiffness) must be a finite number > 0, got {self.k_v!r}")
+        if self.pair not in ("types", "lepton"):
+            raise ValueError(f"pair must be 'types' or 'lepton', got {self.pair!r}")
+        if not (isinstance(self.flush_every, (int, np.integer)) and not isinstance(self.flush_every, bool)
+                and self.flush_every >= 1):
+            raise ValueError(f"flush_every (steps between stored flushes) must be an integer >= 1, "
+                             f"got {self.flush_every!r}")
+        if not (self.flush_seconds > 0):
+            raise ValueError(f"flush_seconds must be > 0, got {self.flush_seconds!r}")
+        if self.snapshot_every is not None and not (
+                isinstance(self.snapshot_every, (int, np.integer)) and not isinstance(self.snapshot_every, bool)
+                and self.snapshot_every >= 1):
+            raise ValueError(f"snapshot_every must be None or an integer >= 1 (steps), got {self.snapshot_every!r}")
+        if not (self.eq_factor > 0):
+            raise ValueError(f"eq_factor must be > 0, got {self.eq_factor!r}")
+        self.snapshot_strains = tuple(float(x) for x in (self.snapshot_strains or ()))
+        return self
+
+    # ------------------------------------------------------------------ use
+    def controller(self) -> StepController:
+        """A fresh step controller for one run."""
+        return FixedSteps(self.step)
+
+    def identity(self, kind: str, waypoints, packing, extra: Optional[dict] = None) -> dict:
+        """The run's stored parameters (compared on resume): what defines its physics."""
+        return dict(kind=kind, waypoints=[float(w) for w in waypoints], step=float(self.step), k_v=float(self.k_v),
+                    pair=self.pair, minimizer=asdict(self.minimizer),
+                    halt_energy_per_particle=float(self.halt_energy_per_particle), n=packing.n, d=packing.d,
+                    **(extra or {}))
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _same(a, b) -> bool:
+    try:
+        return bool(a == b) and type(a) is type(b) or (a is None and b is None)
+    except Exception:
+        return False

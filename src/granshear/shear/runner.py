@@ -1,0 +1,216 @@
+"""The runner of strain-path protocols: store, checkpoints, resume, progress, observers.
+
+`run_path` drives one run: it opens the session, asks the protocol's step controller
+(`granshear.shear.control`) for each target strain, does the step (`granshear.shear.step`),
+lets the controller accept or reject it, and passes every accepted `ShearStep` to the
+observers — the `Recorder` (rows in memory and in the store, checkpoints, snapshots), a
+progress bar, the caller's. It knows nothing of how steps are chosen or how a minimiser works.
+"""
+from __future__ import annotations
+
+import json
+import time
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from ..lammps_runtime import LammpsSession
+from ..minimizers import relax
+from ..packing import Packing
+from ..provenance import provenance, to_jsonable
+from .path import total_strain
+from .protocol import ShearProtocol
+from .results import make_result, result_from_store
+from .step import LOG_COLUMNS, ShearStep, measure, restore, shear_step
+
+__all__ = ["run_path", "stored_run", "Recorder", "check_packing", "open_session"]
+
+
+def check_packing(packing):
+    if not isinstance(packing, Packing):
+        raise TypeError(f"packing must be a granshear.Packing, got {type(packing).__name__}")
+
+
+def open_session(packing, protocol: ShearProtocol, log_path=None, relax_initial=False) -> LammpsSession:
+    """A session on ``packing``, minimised first (``relax_initial``) or checked to be at
+    mechanical equilibrium (mean force <= eq_factor x tol, or unjammed under the halt rule)."""
+    pr, params, halt = protocol, protocol.minimizer, protocol.halt_energy_per_particle
+    s = LammpsSession(packing, k_v=pr.k_v, pair=pr.pair, log=log_path)
+    try:
+        if relax_initial:
+            relax(s, params, halt)
+        else:
+            obs = s.observables()
+            unjammed = halt > 0 and obs["energy_per_particle"] < halt
+            if obs["mean_force"] > pr.eq_factor * params.tol and not unjammed:
+                raise ValueError(
+                    f"the packing is not at mechanical equilibrium: mean residual force per particle "
+                    f"{obs['mean_force']:.3e} > {pr.eq_factor:g} x tol ({params.tol:.1e}). Quench/minimise it first "
+                    "(granshear.quench.quench) or pass relax_initial=True.")
+    except BaseException:
+        s.close()
+        raise
+    return s
+
+
+class Recorder:
+    """Observer: buffers rows in memory and (optionally) in the store with a checkpoint packing
+    at every flush, plus labelled snapshots."""
+
+    def __init__(self, store, run, every, seconds, snapshot_labels: dict):
+        self.rows = {k: [] for k in LOG_COLUMNS}
+        self.snapshots = {}
+        self.labels = snapshot_labels  # step index -> label
+        self.writer = None
+        if store is not None:
+            from ..store import StepLogWriter
+
+            self.writer = StepLogWriter(store, run, every=every, seconds=seconds)
+
+    def __call__(self, st: ShearStep):
+        r = st.row()
+        for k in LOG_COLUMNS:
+            self.rows[k].append(r[k])
+        label = self.labels.get(st.index)
+        if label is not None:
+            self.snapshots[label] = st.packing
+        if self.writer is not None:
+            if label is not None:
+                self.writer.snapshots[label] = st.packing
+            self.writer.add(r, snapshot=("checkpoint", st.packing))
+
+    def keep_final(self, packing):
+        self.snapshots["final"] = packing
+        if self.writer is not None:
+            self.writer.snapshots["final"] = packing
+
+    def flush(self, **kw):
+        if self.writer is not None:
+            self.writer.flush(**kw)
+
+
+def jsonable(x):
+    return json.loads(json.dumps(to_jsonable(x), sort_keys=True))
+
+
+def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
+    """The store of a runner and its run: (Store, attrs of an existing run to continue or None
+    when it is to be created, overwrite). Refuses a run started with other parameters or from
+    another packing (or, if ``kind`` is given, of another kind), and an existing run without
+    resume/overwrite. Used by aqs/cycle/decompress_to_jamming and the frictional pipeline."""
+    from ..store import Store
+
+    st = store if isinstance(store, Store) else Store(store)
+    if not run:
+        raise ValueError("run (the name of the run in the store) is required when store is given")
+    if st.has_run(run) and not overwrite and "initial" not in st.run_packings(run):
+        overwrite = True  # killed between creating the run and storing its start: nothing to keep
+    if not st.has_run(run) or overwrite:
+        return st, None, overwrite
+    attrs = st.run_attrs(run)
+    if not resume:
+        raise FileExistsError(f"{st.path}: run '{run}' exists; pass resume=True to continue it or "
+                              "overwrite=True to replace it")
+    if kind is not None and attrs.get("kind") != kind:
+        raise ValueError(f"{st.path}: run '{run}' is of kind {attrs.get('kind')!r}, not {kind!r}")
+    old, new = attrs["params"], jsonable(run_params)
+    if old != new:
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        raise ValueError(f"{st.path}: run '{run}' was started with other parameters (differ: {diff}); "
+                         "use another run name or overwrite=True")
+    init = st.read_run_packing(run, "initial")
+    if init.n != packing.n or not np.allclose(init.positions, packing.positions, atol=1e-12):
+        raise ValueError(f"{st.path}: run '{run}' was started from a different packing")
+    return st, attrs, overwrite
+
+
+def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtocol, *, kind: str, store=None,
+             run: Optional[str] = None, resume: bool = True, overwrite: bool = False,
+             observers: Sequence[Callable[[ShearStep], None]] = (), progress: bool = False, log_path=None,
+             stop_when: Optional[Callable[[ShearStep], bool]] = None, extra_params: Optional[dict] = None):
+    """Run ``protocol`` along ``waypoints`` (accumulated strains, the first = the packing's) and
+    return a `ShearResult`/`CycleResult` (from the store when one is given)."""
+    check_packing(packing)
+    pr = protocol
+    ctrl = pr.controller()
+    ctrl.plan(waypoints)
+    run_params = pr.identity(kind, waypoints, packing, extra_params)
+    labels = ctrl.snapshot_labels(pr.snapshot_strains, pr.snapshot_every)
+
+    st_obj, start, resumed, initial = None, 0, -1, packing
+    if store is not None:
+        st_obj, attrs, overwrite = stored_run(store, run, run_params, packing, resume, overwrite)
+        if attrs is not None:
+            if attrs.get("complete"):
+                return result_from_store(st_obj, run, kind, -1)
+            last = int(attrs["last_complete_step"])
+            if last >= 0:
+                initial = st_obj.read_run_packing(run, "checkpoint")
+                start, resumed = last + 1, last
+        else:
+            st_obj.create_run(run, kind, run_params, overwrite=overwrite,
+                              provenance_=provenance(params={**run_params, "protocol": pr.as_dict()}))
+            st_obj.append_log(run, {}, snapshots={"initial": packing})
+
+    t0 = time.perf_counter()
+    rec = Recorder(st_obj, run, pr.flush_every, pr.flush_seconds, labels)
+    obs_list = [rec] + list(observers or ())
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=ctrl.expected_steps and ctrl.expected_steps + 1, initial=start, desc=kind, unit="step",
+                   leave=False)
+        obs_list.append(lambda s_: (bar.update(1), bar.set_postfix(eps=f"{s_.strain:.4f}", sigma=f"{s_.stress:.3g}")))
+    eps0 = total_strain(initial)
+    if start == 0 and abs(eps0 - float(waypoints[0])) > 1e-12:
+        raise ValueError(f"the packing is at strain {eps0}, the path starts at {waypoints[0]}")
+    session = open_session(initial, pr, log_path, pr.relax_initial and start == 0)
+    params, halt = pr.minimizer, pr.halt_energy_per_particle
+    try:
+        if start == 0:
+            prev = measure(session, 0, float(waypoints[0]), None, time.perf_counter())
+            for o in obs_list:
+                o(prev)
+        else:
+            ctrl.load_state(initial.info.get("controller", {}))
+            prev = _resumed_step(start - 1, initial, st_obj.read_log(run))
+        while True:
+            target = ctrl.next_target(prev)
+            if target is None:
+                break
+            st = shear_step(session, prev.strain, target, params, prev.index + 1, halt)
+            if not ctrl.review(prev, st):
+                restore(session, prev.packing)
+                continue
+            for o in obs_list:
+                o(st)
+            prev = st
+            if stop_when is not None and stop_when(st):
+                rec.keep_final(st.packing)
+                break
+        rec.flush()
+    finally:
+        session.close()
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    if st_obj is not None:
+        return result_from_store(st_obj, run, kind, resumed, finish=True, wall=wall)
+    log = {k: np.asarray(v) for k, v in rec.rows.items()}
+    return make_result(kind, log, rec.snapshots, run_params, wall, None, None, resumed)
+
+
+def _resumed_step(index, checkpoint: Packing, log: dict) -> ShearStep:
+    """The `ShearStep` of the stored checkpoint a resumed run continues from: its stored row
+    (already in the log) with the checkpoint packing; the strain is the checkpoint's own."""
+    row = {k: log[k][index] for k in LOG_COLUMNS if k in log and len(log[k]) > index}
+    if int(row.get("step", index)) != index:
+        raise RuntimeError(f"stored log row {index} is step {row.get('step')}: the run's log is inconsistent")
+    f = lambda k, default=float("nan"): float(row[k]) if k in row else default  # noqa: E731
+    return ShearStep(index=int(index), strain=total_strain(checkpoint), stress=f("stress"),
+                     pressure=f("pressure"), energy=f("energy"), z=f("z"), z_nonrattler=f("z_nonrattler"),
+                     n_rattlers=int(f("n_rattlers", -1)), iterations=int(f("iterations", 0)),
+                     mean_force=f("mean_force"), max_force=f("max_force"), wall_time=f("wall_time", 0.0),
+                     flips=int(f("flips", checkpoint.info.get("tilt_flips", 0))), halted=bool(f("halted", 0)),
+                     packing=checkpoint)

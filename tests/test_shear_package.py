@@ -1,0 +1,119 @@
+"""granshear.shear as a package: the same numbers as the single-module code it replaced, the
+resume of a run that code stored, `ShearProtocol`, and the step-controller seam.
+
+Fixtures (tests/data/make_shear_reference.py, made with the single-module code of commit
+6e8c022): a minimised N = 48 2D packing, its AQS curve to eps = 0.03 in steps of 1e-3 (one
+stress drop), a symmetric cycle and a decompression of the sheared state; and a store holding
+that AQS run killed after step 15 with rows 0-9 flushed.
+"""
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granshear import shear
+from granshear.lammps_runtime import FireParams
+from granshear.packing import Packing
+from granshear.store import Store
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def ref():
+    z = np.load(DATA / "shear_reference.npz")
+    p = Packing(positions=z["positions"], diameters=z["diameters"], box=z["box"], tilt=z["tilt"], d=2)
+    return p, z
+
+
+def test_aqs_same_numbers_as_single_module(ref):
+    p, z = ref
+    r = shear.aqs(p, 0.03, 1e-3)
+    np.testing.assert_array_equal(r.strain, z["aqs_strain"])
+    np.testing.assert_allclose(r.stress, z["aqs_stress"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.pressure, z["aqs_pressure"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.energy, z["aqs_energy"], rtol=1e-12, atol=1e-18)
+    assert np.sum(np.diff(r.stress) < 0) >= 1          # the curve crosses a plastic event
+
+
+def test_cycle_and_decompression_same_numbers(ref):
+    p, z = ref
+    c = shear.cycle(p, 4e-3, 1e-3, symmetric=True)
+    np.testing.assert_allclose(c.stress, z["cycle_stress"], rtol=0, atol=1e-12)
+    a = shear.aqs(p, 0.03, 1e-3)
+    d = shear.decompress_to_jamming(a.packing)
+    np.testing.assert_allclose(d.log["phi"], z["dec_phi"], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(d.log["pressure"], z["dec_pressure"], rtol=0, atol=1e-12)
+    assert d.phi_j == pytest.approx(float(z["dec_phi_j"]), abs=1e-14)
+
+
+def test_resumes_a_run_stored_by_the_single_module_code(ref, tmp_path):
+    """The old partial run (rows 0-9, checkpoint at step 9) resumes under the package with the
+    same parameters and finishes the reference curve."""
+    p, z = ref
+    path = tmp_path / "old.h5"
+    shutil.copy(DATA / "old_partial_run.h5", path)
+    st = Store(path)
+    assert st.run_attrs("aqs")["last_complete_step"] == 9
+    r = shear.aqs(p, 0.03, 1e-3, store=st, run="aqs", flush_every=10, flush_seconds=1e9)
+    assert r.resumed_from == 9 and r.n_steps == 30
+    np.testing.assert_allclose(r.stress, z["aqs_stress"], rtol=0, atol=1e-9)
+    assert st.run_attrs("aqs")["complete"]
+
+
+def test_protocol_object_equals_keywords(ref):
+    p, z = ref
+    pr = shear.ShearProtocol(step=1e-3, minimizer=FireParams(tol=1e-11))
+    r1 = shear.aqs(p, 0.005, protocol=pr)
+    r2 = shear.aqs(p, 0.005, 1e-3)
+    np.testing.assert_array_equal(r1.stress, r2.stress)
+    assert pr.step == 1e-3 and pr.minimizer.tol == 1e-11          # the caller's protocol is not mutated
+    built = shear.ShearProtocol.build(pr, tol=1e-9, flush_every=7)
+    assert built.minimizer.tol == 1e-9 and built.flush_every == 7 and built.step == 1e-3
+    assert pr.minimizer.tol == 1e-11 and pr.flush_every == 50
+    with pytest.raises(TypeError, match="unknown shear protocol parameter 'stepp'"):
+        shear.ShearProtocol.build(None, stepp=1e-3)
+    with pytest.raises(ValueError, match="flush_every"):
+        shear.ShearProtocol.build(None, flush_every=0)
+    with pytest.raises(ValueError, match="snapshot_every"):
+        shear.ShearProtocol.build(None, snapshot_every=-1)
+
+
+class _Picky(shear.FixedSteps):
+    """A controller that first tries a double step from every even index and rejects it: the
+    runner must restore the state before each rejected trial, so the curve is the fixed one."""
+
+    name = "picky"
+
+    def __init__(self, step):
+        super().__init__(step)
+        self.tried, self.rejected = set(), 0
+
+    def next_target(self, step):
+        k = step.index
+        if k % 2 == 0 and k not in self.tried and k + 2 < len(self.path):
+            self.tried.add(k)
+            return float(self.path[k + 2])
+        return super().next_target(step)
+
+    def review(self, before, after):
+        if after.index == before.index + 1 and abs(after.strain - self.path[after.index]) > 1e-15:
+            self.rejected += 1
+            return False
+        return True
+
+
+def test_controller_seam_rejected_trials_are_undone(ref, monkeypatch):
+    p, z = ref
+    made = []
+
+    def controller(self):
+        made.append(_Picky(self.step))
+        return made[-1]
+
+    monkeypatch.setattr(shear.ShearProtocol, "controller", controller)
+    r = shear.aqs(p, 0.03, 1e-3)
+    assert made[0].rejected >= 10
+    np.testing.assert_array_equal(r.strain, z["aqs_strain"])
+    np.testing.assert_allclose(r.stress, z["aqs_stress"], rtol=0, atol=1e-9)
