@@ -23,38 +23,19 @@ from ..packing import Packing, _check_d, overlaps
 from ..provenance import provenance
 from . import pressure as P
 from .diagnostics import Correlator, first_peak, log_lags, tau_alpha
+from .checkpoint import existing_run, load_checkpoint, result_from_store, save_checkpoint
 from .state import DEFAULT_SKIN, MCState
+from .tuning import TUNE_BLOCK, _tune_block, tuned_run  # noqa: F401 (tuned_run re-exported)
 
 __all__ = ["equilibrate", "SwapMCResult", "tuned_run", "MANY_TAU"]
 
-TUNE_BLOCK = 10
+#: default checkpoint interval in sweeps (N = 1000: ~1 s of chain) and in seconds
+# NOTE: a checkpoint costs one store transaction (a copy of the file, ~ms for one state); with
+# both defaults a killed run loses at most ~2 min of chain, whatever N
+CHECKPOINT_EVERY = 5000
+CHECKPOINT_SECONDS = 120.0
 #: a run "lasted many tau_alpha" if its production is at least this many tau_alpha long
 MANY_TAU = 10.0
-
-
-def tuned_run(st: MCState, sweeps: int, swap_fraction: float = 0.2, delta: float = 0.1,
-              target: float = 0.35, block: int = TUNE_BLOCK, swap_window=None) -> float:
-    """Run ``sweeps`` sweeps adapting the max displacement towards acceptance ``target`` after
-    every ``block`` sweeps (equilibration only: adaptation breaks detailed balance).
-    Returns the final delta."""
-    done = 0
-    while done < sweeps:
-        k = min(block, sweeps - done)
-        delta = _tune_block(st, k, delta, swap_fraction, target, swap_window)
-        done += k
-    return delta
-
-
-def _tune_block(st, k, delta, swap_fraction, target, swap_window=None):
-    c0 = st.counts.copy()
-    st.run(k * st.n, delta, swap_fraction, swap_window)
-    tried = st.counts[0] - c0[0]
-    if tried:
-        acc = (st.counts[1] - c0[1]) / tried
-        # NOTE: bounded multiplicative update: converges in a few blocks, never jumps
-        lmax = 0.25 * float(st.box[: st.d].min())
-        delta = float(np.clip(delta * np.clip(acc / target, 0.5, 1.5), 1e-5, lmax))
-    return delta
 
 
 @dataclass
@@ -116,8 +97,9 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
                 delta: float = 0.1, target_acceptance: float = 0.35, pressure_every: Optional[int] = None,
                 xi_max: Optional[float] = None, nbins: int = 16, n_blocks: int = 10,
                 max_lag: Optional[int] = None, skin: float = DEFAULT_SKIN, store=None,
-                run_name: Optional[str] = None, checkpoint_every: Optional[int] = None, resume: bool = False,
-                progress=None, stop_after: Optional[int] = None) -> SwapMCResult:
+                run_name: Optional[str] = None, checkpoint_every: Optional[int] = CHECKPOINT_EVERY,
+                checkpoint_seconds: Optional[float] = CHECKPOINT_SECONDS, resume: bool = True,
+                overwrite: bool = False, progress=None, stop_after: Optional[int] = None) -> SwapMCResult:
     """Equilibrate N hard spheres (d = 3) or disks (d = 2) at packing fraction ``phi`` with swap MC.
 
     Parameters
@@ -133,9 +115,16 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
     xi_max, nbins : fit range/bins of the contact extrapolation (default from the fluid EOS)
     n_blocks : blocks of the jackknife error bar
     max_lag : longest lag of MSD/F_s (default sweeps // 2); origins every max_lag // 2
-    store, run_name : a `granshear.store.Store` (or path) and a run name to checkpoint into
-        every ``checkpoint_every`` sweeps (multiple of 10); the final packing is also written
-        to ``/packings/<run_name>``. ``resume=True`` continues an incomplete run of that name.
+    store, run_name : a `granshear.store.Store` (or path) and a run name to checkpoint into;
+        the final packing is also written to ``/packings/<run_name>``
+    checkpoint_every, checkpoint_seconds : a checkpoint every ``checkpoint_every`` sweeps
+        (rounded to a multiple of 10; default 5000) and, between those, at the first chain
+        boundary once ``checkpoint_seconds`` (default 120 s) passed since the last one; None
+        switches either off. The chain does not depend on them (checkpoints only split runs).
+    resume : (default True) an existing run of that name made with the same parameters is
+        continued from its last checkpoint, restarted cleanly if killed before its first one, or
+        returned from the store if complete; other parameters -> ValueError listing the keys.
+        resume=False refuses an existing run. overwrite=True replaces the run and the packing.
     progress : None, True (tqdm bar) or a callable(t_done, t_total)
     stop_after : stop (after a checkpoint) once t >= stop_after; returns complete=False
     """
@@ -157,7 +146,10 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
     tune_sweeps = _check_int(tune_sweeps, "tune_sweeps", 0)
     tune_sweeps = TUNE_BLOCK * int(math.ceil(tune_sweeps / TUNE_BLOCK))
     if checkpoint_every is not None:
-        checkpoint_every = TUNE_BLOCK * max(1, int(round(checkpoint_every / TUNE_BLOCK)))
+        checkpoint_every = TUNE_BLOCK * max(1, int(round(_check_int(checkpoint_every, "checkpoint_every", 1)
+                                                         / TUNE_BLOCK)))
+    if checkpoint_seconds is not None and not (isinstance(checkpoint_seconds, (int, float)) and checkpoint_seconds > 0):
+        raise ValueError(f"checkpoint_seconds must be a number > 0 or None, got {checkpoint_seconds!r}")
     if max_lag is None:
         max_lag = max(1, sweeps // 2)
     if pressure_every is None:
@@ -176,8 +168,12 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
         raise ValueError("run_name is required when a store is given")
 
     ck = None
-    if store is not None and resume and store.has_run(run_name):
-        ck = _load_checkpoint(store, run_name, params)
+    if store is not None:
+        done = existing_run(store, run_name, params, resume, overwrite)
+        if done == "complete":
+            return result_from_store(store, SwapMCResult, run_name, params)
+        if done == "resume":
+            ck = load_checkpoint(store, run_name, params)
     if ck is None:
         if packing is None:
             from .grow import grow
@@ -197,8 +193,8 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
         corr = None
         cur_delta = float(delta)
         k_peak = None
-        if store is not None:
-            store.create_run(run_name, "swapmc", params, overwrite=not resume,
+        if store is not None:  # (a run killed before its first checkpoint restarts from scratch)
+            store.create_run(run_name, "swapmc", params, overwrite=store.has_run(run_name),
                              provenance_=provenance(params=params, seed=seed))
     else:
         st, t, cur_delta, xi_max, prod0, hist, hcnt, corr, k_peak = ck
@@ -218,6 +214,7 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
             progress(t, total)
 
     stopped = False
+    t_ck = time.monotonic()
     while t < total:
         # ---- next boundary
         if t < tune_sweeps:
@@ -251,8 +248,11 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
                 hcnt[b] += 1
             if corr.due(t):
                 corr.sample(t, st.positions)
-        if checkpoint_every and t % checkpoint_every == 0 and t < total and store is not None:
-            _save_checkpoint(store, run_name, st, t, cur_delta, xi_max, prod0, hist, hcnt, corr, k_peak)
+        due = (checkpoint_every and t % checkpoint_every == 0) or (
+            checkpoint_seconds and time.monotonic() - t_ck >= checkpoint_seconds)
+        if due and t < total and store is not None:
+            save_checkpoint(store, run_name, st, t, cur_delta, xi_max, prod0, hist, hcnt, corr, k_peak)
+            t_ck = time.monotonic()
             if stop_after is not None and t >= stop_after:
                 stopped = True
                 break
@@ -287,49 +287,6 @@ def equilibrate(n: int, d: int, phi: float, sweeps: int, seed: int = 0, swap_fra
                        complete=not stopped, params=params)
     if store is not None and not stopped:
         store.finish_run(run_name, res.scalars(), snapshots={"final": out},
-                         arrays=dict(t=tt, msd=msd, fs=fs, gap_hist=hist, gap_counts=hcnt))
-        store.write_packing(run_name, out, prov, overwrite=True)
+                         arrays=dict(t=tt, msd=msd, fs=fs, gap_hist=hist, gap_counts=hcnt),
+                         packings={run_name: (out, prov)})
     return res
-
-
-# ------------------------------------------------------------------ checkpoints
-def _save_checkpoint(store, name, st, t, delta, xi_max, prod0, hist, hcnt, corr, k_peak):
-    snaps = {"checkpoint": Packing(positions=st.positions.copy(), diameters=st.diameters.copy(),
-                                   box=st.box[: st.d].copy(), d=st.d, info={"unwrapped": True})}
-    cs = None
-    if corr is not None:
-        cs = corr.state()
-        for t0, pos in corr.origins.items():
-            snaps[f"origin_{t0}"] = Packing(positions=pos, diameters=st.diameters.copy(), box=st.box[: st.d].copy(),
-                                            d=st.d, info={"unwrapped": True})
-    ckpt = dict(t=int(t), rng=st.rng_state(), delta=float(delta), xi_max=float(xi_max),
-                counts=st.counts.tolist(), prod0=None if prod0 is None else prod0.tolist(),
-                hist=hist.tolist(), hcnt=hcnt.tolist(), corr=cs, k_peak=k_peak)
-    acc = st.counts[1] / max(st.counts[0], 1)
-    store.append_log(name, {"sweep": np.array([t]), "delta": np.array([delta]), "acc_disp": np.array([acc])},
-                     snapshots=snaps, result={"checkpoint": ckpt})
-
-
-def _load_checkpoint(store, name, params):
-    attrs = store.run_attrs(name)
-    old = attrs["params"]
-    # NOTE: the skin is not compared: the chain does not depend on it (tested), only the speed,
-    # so a checkpoint resumes under another skin (e.g. a changed default)
-    diff = {k: (old.get(k), v) for k, v in params.items() if old.get(k) != v and k != "skin"}
-    if diff:
-        raise ValueError(f"cannot resume run '{name}': parameters differ {diff}")
-    if attrs.get("complete"):
-        raise ValueError(f"run '{name}' is already complete; read it from the store instead of resuming")
-    ck = attrs["result"].get("checkpoint")
-    if not ck:
-        return None
-    p = store.read_run_packing(name, "checkpoint")
-    st = MCState.from_packing(p, rng_state=np.array(ck["rng"], dtype=np.uint64), skin=params["skin"])
-    st.counts[:] = ck["counts"]
-    corr = None
-    if ck["corr"] is not None:
-        origins = {t0: store.read_run_packing(name, f"origin_{t0}").positions for t0 in ck["corr"]["origin_times"]}
-        corr = Correlator.from_state(ck["corr"], origins)
-    prod0 = None if ck["prod0"] is None else np.array(ck["prod0"], np.int64)
-    return (st, int(ck["t"]), float(ck["delta"]), float(ck["xi_max"]), prod0, np.array(ck["hist"], float),
-            np.array(ck["hcnt"], np.int64), corr, ck["k_peak"])
