@@ -16,12 +16,21 @@ def cmd_prepare(args):
                                  n_species=None if args.species == 0 else args.species)
     store = Store(args.out)  # fails early with a clear message if unwritable / not a store
     name = args.name or f"phig{args.phi_g:g}_n{args.n}_d{args.d}_s{args.seed}"
-    if store.has_run(name) and not (args.resume or args.overwrite):
-        raise FileExistsError(f"{args.out}: run '{name}' exists; pass --resume to continue it or --overwrite")
+    if args.swap_window < 0:
+        raise ValueError(f"--swap-window must be >= 0 (0: any pair), got {args.swap_window!r}")
+    if args.checkpoint_every is not None and args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1 sweep, got {args.checkpoint_every!r}")
+    if not args.checkpoint_seconds > 0:
+        raise ValueError(f"--checkpoint-seconds must be > 0, got {args.checkpoint_seconds!r}")
+    from .cli import refuse_existing_run
+
+    if store.has_run(name) and store.run_attrs(name).get("kind") != "swapmc":
+        refuse_existing_run(store, name, "swapmc", args.overwrite)
     res = equilibrate(args.n, args.d, args.phi_g, args.sweeps, seed=args.seed, swap_fraction=args.swap_fraction,
                       swap_window=args.swap_window if args.swap_window > 0 else None, distribution=dist,
                       tune_sweeps=args.tune_sweeps, store=store, run_name=name,
-                      checkpoint_every=args.checkpoint_every, resume=args.resume, progress=not args.quiet)
+                      checkpoint_every=args.checkpoint_every, checkpoint_seconds=args.checkpoint_seconds,
+                      resume=not args.no_resume, overwrite=args.overwrite, progress=not args.quiet)
     many = "yes" if res.lasted_many_tau else "NO (run longer)"
     print(f"phi_g = {res.packing.phi:.6f}  N = {res.packing.n}  d = {res.packing.d}\n"
           f"Z = beta P / rho = {res.compressibility:.4f} +- {res.compressibility_error:.4f} "
@@ -38,7 +47,8 @@ def add_parsers(sub):
                        description="Grow an overlap-free state at exactly phi_g, tune the displacement, run a "
                                    "production swap-MC chain (detailed balance) and store the final packing with its "
                                    "provenance, pressure Z and MSD/F_s diagnostics. Checkpoints every "
-                                   "--checkpoint-every sweeps; --resume continues the same Markov chain.")
+                                   "--checkpoint-every sweeps or --checkpoint-seconds; the same command "
+                                   "continues a killed run (the same Markov chain, bit for bit).")
     p.add_argument("--phi-g", type=float, required=True, help="packing fraction phi_g (3D: <= 0.66)")
     p.add_argument("--n", type=int, default=1000, help="number of particles (default 1000)")
     p.add_argument("--d", type=int, default=3, choices=(2, 3), help="dimension (default 3)")
@@ -53,10 +63,14 @@ def add_parsers(sub):
     p.add_argument("--distribution", choices=("powerlaw", "bidisperse"), default="powerlaw",
                    help="P(D) ~ D^-3 (3D) / D^-2 (2D), D_min/D_max = 0.45 (paper), or 50:50 with ratio 1.4")
     p.add_argument("--species", type=int, default=64, help="M diameter species (0: continuous)")
-    p.add_argument("--checkpoint-every", type=int, default=1000, help="sweeps between checkpoints")
+    p.add_argument("--checkpoint-every", type=int, default=5000, help="sweeps between checkpoints (default 5000)")
+    p.add_argument("--checkpoint-seconds", type=float, default=120.0,
+                   help="also checkpoint once this many seconds passed since the last one (default 120)")
     p.add_argument("--out", default="runs/prepare.h5", help="HDF5 store (created if missing, never truncated)")
     p.add_argument("--name", default=None, help="run/packing name (default phig<phi>_n<N>_d<d>_s<seed>)")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted run of that name")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing run of that name")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run of that name (the default; kept for old scripts)")
+    p.add_argument("--no-resume", action="store_true", help="refuse to continue an existing run")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run/packing of that name")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_prepare)

@@ -22,6 +22,20 @@ def _input_packing(spec: str):
     return st.read_packing_ref(name)
 
 
+def _check_args(args, st, kind: str):
+    """Argument checks before anything runs: finite --kv/--tol/--dt, and no run of another kind
+    under --name (replaced only with --overwrite; the message names both kinds)."""
+    import math
+
+    from .cli import refuse_existing_run
+
+    for opt, v in (("--kv", args.kv), ("--tol", args.tol), ("--dt", args.dt)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{opt} must be a finite number > 0, got {v!r}")
+    if st.has_run(args.name) and st.run_attrs(args.name).get("kind") != kind:
+        refuse_existing_run(st, args.name, kind, args.overwrite)
+
+
 def _fire(args) -> dict:
     kw = dict(min_style=args.min_style, tol=args.tol)
     if args.dt is not None:
@@ -65,6 +79,7 @@ def cmd_shear(args):
     from .store import Store
 
     st = Store(args.out)
+    _check_args(args, st, "aqs")
     p = _input_packing(args.input)
     res = aqs(p, args.max_strain, args.step, k_v=args.kv, pair=args.pair, store=st, run=args.name,
               snapshot_strains=args.snapshots, snapshot_every=args.snapshot_every, resume=not args.no_resume,
@@ -78,6 +93,7 @@ def cmd_cycle(args):
     from .store import Store
 
     st = Store(args.out)
+    _check_args(args, st, "cycle")
     p = _input_packing(args.input)
     res = cycle(p, args.strain_max, args.step, cycles=args.cycles, symmetric=args.symmetric, k_v=args.kv,
                 pair=args.pair, store=st, run=args.name, snapshot_strains=args.snapshots,
@@ -92,6 +108,9 @@ def cmd_decompress(args):
     from .store import Store
 
     st = Store(args.out)
+    _check_args(args, st, "decompress")
+    if args.dphi is not None and not (abs(args.dphi) > 0 and abs(args.dphi) < 0.1):
+        raise ValueError(f"--dphi (fixed decompression step) must have 0 < |dphi| < 0.1, got {args.dphi!r}")
     p = _input_packing(args.input)
     sched = paper_decompression_step if args.dphi is None else (lambda P: -abs(args.dphi))
     res = decompress_to_jamming(p, schedule=sched, e_jam=args.e_jam, k_v=args.kv, pair=args.pair, store=st,
