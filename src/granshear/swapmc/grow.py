@@ -25,6 +25,7 @@ import numpy as np
 from ..packing import Packing, overlaps, random_packing, sphere_volume
 from . import kernel as K
 from .state import MCState
+from .tuning import tuned_run
 
 __all__ = ["grow", "fire_to_hard", "PHI_MAX"]
 
@@ -118,7 +119,6 @@ def grow(n: int, d: int, phi: float, seed: int = 0, distribution=None, anneal_sw
 def _compress_with_swaps(q: Packing, phi: float, seed: int, anneal_sweeps: int, say) -> Packing:
     """Alternate swap-MC annealing at the current (hard) phi with FIRE compression steps
     started from the annealed state (whose soft-sphere jamming density is higher)."""
-    from .driver import tuned_run  # local import: driver imports grow
 
     cur = q
     for it in range(200):
