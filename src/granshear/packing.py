@@ -225,9 +225,9 @@ class Packing:
         path = str(path)
         fmt = format or ("extxyz" if path.endswith((".xyz", ".extxyz")) else None)
         if fmt in ("lammps-data", "lmp") or path.endswith((".data", ".lmp")):
-            from .lammps_runtime import write_data_file
+            from .io import write_lammps_data
 
-            write_data_file(self, path, atom_style="sphere")
+            write_lammps_data(self, path, atom_style="sphere")
             return
         aseio.write(path, self.to_ase(), format=fmt)
 
@@ -238,9 +238,9 @@ class Packing:
 
         path = str(path)
         if format in ("lammps-data", "lmp") or path.endswith((".data", ".lmp")):
-            from .lammps_runtime import read_data_file
+            from .io import read_lammps_data
 
-            return read_data_file(path, d=d)
+            return cls(**read_lammps_data(path, d=d))
         return cls.from_ase(aseio.read(path, format=format), d=d)
 
 
