@@ -214,7 +214,8 @@ def test_friction_lowers_the_jamming_fraction():
 def test_pipeline_small_into_store(tmp_path):
     """The whole SM S8 chain at N = 24 (1 cycle of eps_max = 0.01, coarse steps, P0 = 0.1) writes
     a complete 'frictional_aqs' run: AQS log from eps = 0 to 0.02, P0 within 10 %, phi_J recorded."""
-    from granshear.frictional.protocols import LOG_COLUMNS, prepare_and_shear, preset
+    from granshear.frictional.pipeline import prepare_and_shear
+    from granshear.frictional.protocols import LOG_COLUMNS, preset
     from granshear.store import Store
 
     pr = preset("small", n=24, cycles=1, strain_max=0.01, anneal_step=2e-3, max_strain=0.02, shear_step=2e-3, p0=1e-1,
@@ -326,7 +327,8 @@ def test_killed_pipeline_resumes_to_the_same_curve(tmp_path, kill_at):
     same store skips the finished stages (the observers see only the steps it computes) and
     ends with the uninterrupted run's curve: strains exactly, stress and pressure within 1e-9
     relative."""
-    from granshear.frictional.protocols import preset, prepare_and_shear
+    from granshear.frictional.pipeline import prepare_and_shear
+    from granshear.frictional.protocols import preset
     from granshear.store import Store
 
     pr = preset("small", n=16, cycles=2, strain_max=0.004, anneal_step=2e-3, max_strain=0.02, shear_step=2e-3,

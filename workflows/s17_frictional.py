@@ -65,7 +65,8 @@ def main(argv=None):
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
 
-    from granshear.frictional.protocols import preset, prepare_and_shear
+    from granshear.frictional.pipeline import prepare_and_shear
+    from granshear.frictional.protocols import preset
     from granshear.store import Store
 
     pr = preset(args.preset, **_parse_set(args.set))

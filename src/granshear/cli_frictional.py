@@ -11,7 +11,8 @@ __all__ = ["add_parsers"]
 
 def _run(args) -> int:
     from .frictional.model import FrictionalModel, RelaxParams
-    from .frictional.protocols import prepare_and_shear, preset
+    from .frictional.pipeline import prepare_and_shear
+    from .frictional.protocols import preset
 
     over = {}
     for it in args.set or ():

@@ -5,6 +5,8 @@ See docs/frictional.md; `model` holds the force law and the minimiser, `protocol
 """
 from .model import (FrictionalModel, FrictionalSession, NotConvergedError, RelaxParams, RelaxResult,
                     contact_force_reference, frictional_packing, grain_masses, tangential_step)
+from .pipeline import prepare_and_shear
 
 __all__ = ["FrictionalModel", "FrictionalSession", "NotConvergedError", "RelaxParams", "RelaxResult",
-           "contact_force_reference", "frictional_packing", "grain_masses", "tangential_step"]
+           "contact_force_reference", "frictional_packing", "grain_masses", "tangential_step",
+           "prepare_and_shear"]

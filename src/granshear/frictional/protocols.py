@@ -271,13 +271,3 @@ def preset(name: str, **overrides) -> FrictionalProtocol:
     if name not in PRESETS:
         raise KeyError(f"unknown frictional preset {name!r}; known: {sorted(PRESETS)}")
     return replace(PRESETS[name], **overrides)
-
-
-def __getattr__(name):
-    # NOTE: prepare_and_shear (the store-backed, resumable chain) lives in .pipeline, which imports
-    # this module: re-exported lazily (PEP 562), so either module can be imported first
-    if name == "prepare_and_shear":
-        from .pipeline import prepare_and_shear
-
-        return prepare_and_shear
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
