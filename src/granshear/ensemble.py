@@ -14,9 +14,12 @@ task (workers are processes with one thread each).
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Callable, Optional, Sequence
+
+from .provenance import to_jsonable
 
 __all__ = ["make_client", "run_ensemble", "quench_task", "sample_is_complete"]
 
@@ -64,13 +67,37 @@ def sample_is_complete(path: Path, run: str) -> bool:
         return False
 
 
-def _run_one(fn, task, out_dir):
+def _check_task(path: Path, run_name: str, task: dict):
+    """Refuse to reuse a stored sample made for another task: ValueError listing the keys that
+    differ (the ``task`` recorded by `run_ensemble`, else the run's stored parameters)."""
+    from .store import Store
+
+    st = Store(path, create=False)
+    a = st.run_attrs(run_name)
+    want = {k: v for k, v in task.items() if k != "key"}
+    if "task" in a:
+        old, new = a["task"], json.loads(json.dumps(to_jsonable(want), sort_keys=True))
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        if diff:
+            raise ValueError(f"{path}: sample '{task['key']}' was made for another task (differ: {diff}; stored "
+                             f"{ {k: old.get(k) for k in diff} }, requested { {k: new.get(k) for k in diff} }); "
+                             "use another out_dir or remove that store")
+        return a
+    return st.require_params(run_name, want, only_stored=True)
+
+
+def _run_one(fn, task, out_dir, run_name="sample"):
     import time
+
+    from .store import Store
 
     path = Path(out_dir) / f"{task['key']}.h5"
     t0 = time.perf_counter()
     summary = fn(task, path)
     summary = dict(summary)
+    st = Store(path)
+    if run_name and st.has_run(run_name):  # what was asked for, compared when the sample is reused
+        st.set_run_attrs(run_name, task={k: v for k, v in task.items() if k != "key"})
     summary.setdefault("key", task["key"])
     summary.setdefault("task_wall_time", time.perf_counter() - t0)
     return summary
@@ -80,7 +107,8 @@ def run_ensemble(fn: Callable[[dict, Path], dict], tasks: Sequence[dict], out_di
                  scheduler: Optional[str] = None, n_workers: Optional[int] = None, serial: bool = False,
                  run_name: str = "sample", progress: bool = True) -> list:
     """Run ``fn(task, store_path) -> summary dict`` for every task (each task needs a unique
-    ``key``), skipping tasks whose store already holds a complete run ``run_name``.
+    ``key``), skipping tasks whose store already holds a complete run ``run_name`` made for the
+    same task (the task is recorded on the run; another one -> ValueError listing the keys).
 
     serial=True runs in this process (reference, debugging); otherwise on ``client`` or a
     client made by `make_client(scheduler, n_workers)`. Returns the summaries in task order.
@@ -95,9 +123,7 @@ def run_ensemble(fn: Callable[[dict, Path], dict], tasks: Sequence[dict], out_di
     for i, t in enumerate(tasks):
         path = out / f"{t['key']}.h5"
         if sample_is_complete(path, run_name):
-            from .store import Store
-
-            res = Store(path, create=False).run_attrs(run_name)["result"]
+            res = _check_task(path, run_name, t)["result"]
             results[i] = dict(res, key=t["key"], skipped=True)
         else:
             todo.append(i)
@@ -108,13 +134,13 @@ def run_ensemble(fn: Callable[[dict, Path], dict], tasks: Sequence[dict], out_di
 
             it = tqdm(todo, desc="ensemble (serial)")
         for i in it:
-            results[i] = _run_one(fn, tasks[i], out)
+            results[i] = _run_one(fn, tasks[i], out, run_name)
         return results
     own = client is None
     if own:
         client = make_client(scheduler=scheduler, n_workers=n_workers)
     try:
-        futs = {client.submit(_run_one, fn, tasks[i], str(out), key=f"granshear-{tasks[i]['key']}-{os.getpid()}",
+        futs = {client.submit(_run_one, fn, tasks[i], str(out), run_name, key=f"granshear-{tasks[i]['key']}-{os.getpid()}",
                               pure=False): i for i in todo}
         from dask.distributed import as_completed
 
@@ -146,5 +172,6 @@ def quench_task(task: dict, path: Path) -> dict:
     start = random_packing(t.pop("n"), t.pop("d"), t.pop("phi_start"), seed=t.pop("seed"))
     p0 = t.pop("p0")
     res = quench(start, p0, **t)
-    store_quench(Store(path), "sample", start, res, overwrite=True)
+    st = Store(path)
+    store_quench(st, "sample", start, res, overwrite=st.has_run("sample") and not st.run_attrs("sample")["complete"])
     return res.summary()

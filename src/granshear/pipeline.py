@@ -58,6 +58,9 @@ def prepare_task(task: dict, path) -> dict:
     if t["phi_g"] is None:
         raise ValueError("prepare_task needs phi_g (a swap-MC preparation)")
     st = Store(path)
+    if st.has_run("sample"):  # a finished (or started) preparation: only with these parameters
+        st.require_params("sample", {k: t[k] for k in PREP_KEYS}, kind="prepare")
+    _check_swapmc(st, t)
     t0 = time.perf_counter()
     if not _complete_swapmc(st, t):
         _equilibrate_into(st, t)
@@ -65,9 +68,30 @@ def prepare_task(task: dict, path) -> dict:
     summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], n=t["n"], d=t["d"],
                    compressibility=a.get("compressibility"), n_tau=a.get("n_tau"),
                    lasted_many_tau=a.get("lasted_many_tau"), wall_time=time.perf_counter() - t0)
-    st.create_run("sample", "prepare", {k: t[k] for k in PREP_KEYS}, overwrite=True)
+    st.create_run("sample", "prepare", {k: t[k] for k in PREP_KEYS}, overwrite=st.has_run("sample"))
     st.finish_run("sample", summary)
     return summary
+
+
+def _check_swapmc(st, t: dict):
+    """Refuse a stored swap-MC stage made with other parameters than task ``t`` (keys listed)."""
+    if t["phi_g"] is not None and st.has_run("swapmc"):
+        st.require_params("swapmc", _swapmc_params(t), kind="swapmc", only_stored=True)
+
+
+def _check_quench(st, t: dict, start):
+    """Refuse a stored quench stage made with other parameters, or from another start, than ``t``."""
+    a = st.require_params("quench", dict(p0=t["p0"], k_v=t["k_v"], dphi0=t["dphi0"], dphi_min=t["dphi_min"],
+                                         dphi_p=t["dphi_p"]), kind="quench", only_stored=True)
+    tol = (a["params"].get("fire") or {}).get("tol", t["tol"])
+    if tol != t["tol"]:
+        raise ValueError(f"{st.path}: run 'quench' was made with other parameters (differ: ['tol']; stored {tol}, "
+                         f"requested {t['tol']}); use another store or remove/overwrite it")
+    if "start" in st.run_packings("quench"):
+        s0 = st.read_run_packing("quench", "start")
+        if s0.n != start.n or s0.d != start.d or not np.array_equal(s0.positions, start.positions):
+            raise ValueError(f"{st.path}: run 'quench' was started from another packing than this task's "
+                             "(differ: ['start']); use another store or remove/overwrite it")
 
 
 def sample_task(task: dict, path) -> dict:
@@ -84,6 +108,15 @@ def sample_task(task: dict, path) -> dict:
         raise ValueError(f"unknown sample parameter(s) {sorted(unknown)}; known: {sorted(t)}")
     t.update({k: v for k, v in task.items() if k != "key"})
     st = Store(path)
+    # NOTE: every reused stage is compared with the request (keys listed on a mismatch): the
+    # sample's own record first, then each stage (stores killed before the record was written)
+    if st.has_run("sample"):
+        a = st.require_params("sample", t, kind="sample", ignore=("prep",))
+        if a.get("complete"):
+            return dict(a["result"])
+    else:
+        st.create_run("sample", "sample", t)
+    _check_swapmc(st, t)
     t0 = time.perf_counter()
     summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], p0=t["p0"], n=t["n"], d=t["d"])
 
@@ -92,7 +125,7 @@ def sample_task(task: dict, path) -> dict:
         start = random_packing(t["n"], t["d"], t["phi_start"], seed=t["seed"])
         summary["preparation"] = f"random at phi = {t['phi_start']}"
     else:
-        if st.has_run("swapmc") and st.run_attrs("swapmc").get("complete"):
+        if _complete_swapmc(st, t):
             start = st.read_packing("swapmc")
         else:
             prep = Store(t["prep"], create=False) if t["prep"] and Path(t["prep"]).is_file() else None
@@ -106,13 +139,15 @@ def sample_task(task: dict, path) -> dict:
                        lasted_many_tau=a.get("lasted_many_tau"), preparation=f"swap MC at phi_g = {t['phi_g']}")
 
     # -- quench
+    if st.has_run("quench"):
+        _check_quench(st, t, start)
     if st.has_run("quench") and st.run_attrs("quench").get("complete"):
         q = st.run_attrs("quench")["result"]
         p0_pack = st.read_run_packing("quench", "p0")
     else:
         res = quench(start, t["p0"], k_v=t["k_v"], tol=t["tol"], dphi0=t["dphi0"], dphi_min=t["dphi_min"],
                      dphi_p=t["dphi_p"])
-        store_quench(st, "quench", start, res, overwrite=True)
+        store_quench(st, "quench", start, res, overwrite=st.has_run("quench"))  # (an unfinished one)
         q, p0_pack = res.summary(), res.packing
     summary.update(phi_j=q["phi_j"], phi0=q["phi0"], pressure=q["pressure"], z_nonrattler=q["z_nonrattler"])
 
@@ -121,7 +156,6 @@ def sample_task(task: dict, path) -> dict:
              snapshot_strains=tuple(t["snapshot_strains"]))
     summary.update(stress_max=float(np.max(sh.stress)), n_steps=int(sh.n_steps))
     summary["wall_time"] = time.perf_counter() - t0
-    st.create_run("sample", "sample", t, overwrite=True)
     st.finish_run("sample", summary)
     return summary
 

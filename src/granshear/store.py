@@ -188,6 +188,25 @@ class Store(StoreFile):
                         src.copy(src[f"{grp}/{name}"], f.require_group(grp), name=name)
                 f[f"runs/{name}"].attrs["copied_from"] = str(other.path)
 
+    def require_params(self, name: str, params: dict, kind: Optional[str] = None, ignore: Iterable[str] = (),
+                       only_stored: bool = False):
+        """Refuse to reuse run ``name`` made otherwise: ValueError listing the keys whose stored
+        values differ from ``params`` (JSON-normalised; keys in ``ignore`` skipped; with
+        ``only_stored`` only keys the run stored are compared), FileExistsError naming both kinds
+        if ``kind`` is given and differs. Returns the run's attrs."""
+        a = self.run_attrs(name)
+        if kind is not None and a.get("kind") != kind:
+            raise FileExistsError(f"{self.path}: run '{name}' is of kind {a.get('kind')!r}, not {kind!r}; use "
+                                  "another store/name or overwrite it")
+        old, new = a["params"], json.loads(_json(params))
+        keys = (set(new) & set(old)) if only_stored else (set(old) | set(new))
+        diff = sorted(k for k in keys - set(ignore) if old.get(k) != new.get(k))
+        if diff:
+            raise ValueError(f"{self.path}: run '{name}' was made with other parameters (differ: {diff}; stored "
+                             f"{ {k: old.get(k) for k in diff} }, requested { {k: new.get(k) for k in diff} }); "
+                             "use another store or remove/overwrite it")
+        return a
+
     def set_run_attrs(self, name: str, **attrs):
         """Set JSON attributes of a run (e.g. ``task``: what `run_ensemble` asked for)."""
         with self.transaction() as f:
