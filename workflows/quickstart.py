@@ -74,8 +74,11 @@ def main(argv=None):
     except ValueError as exc:
         res.update(eps_Y=math.nan, sigma_Y=math.nan, yield_message=str(exc))
     # a single curve yields by a sharp drop; its largest drop is the single-sample breaking point (SM S10)
-    bp1 = breaking_points([(eps, sig)])
-    res.update(eps_b=float(bp1.eps_b[0]), sigma_b=float(bp1.sigma_b[0]))
+    try:
+        bp1 = breaking_points([(eps, sig)])
+        res.update(eps_b=float(bp1.eps_b[0]), sigma_b=float(bp1.sigma_b[0]))
+    except ValueError as exc:  # e.g. a curve without any stress drop (short max_strain)
+        res.update(eps_b=math.nan, sigma_b=math.nan, breaking_message=str(exc))
     theory = None
     if np.isfinite(res["nu"]) and res["nu"] > 0:
         from theory.eft import PowerLawEFT
@@ -119,7 +122,8 @@ def plot(st, res, out: Path):
     ax[1].plot(eps, sig, "-", lw=1)
     if np.isfinite(res.get("eps_Y", np.nan)):
         ax[1].plot(res["eps_Y"], res["sigma_Y"], "o", mfc="none", ms=9, color="C3", label="yield (c = 0.98)")
-    ax[1].plot(res["eps_b"], res["sigma_b"], "v", ms=8, color="C1", label="largest stress drop (breaking point)")
+    if np.isfinite(res.get("eps_b", np.nan)):
+        ax[1].plot(res["eps_b"], res["sigma_b"], "v", ms=8, color="C1", label="largest stress drop (breaking point)")
     ax[1].set(xlabel="strain $\\epsilon$", ylabel="$\\sigma$ ($k_v/D^3$)",
               title=f"AQS, $P_0$ = {res['p0']:g}, N = {res['n']}")
     ax[1].legend(fontsize=8)
