@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 import tomllib
@@ -39,12 +40,19 @@ def scene_parser(doc: str, presets: dict, default_out: str) -> argparse.Argument
 
 
 def resolve_params(ap: argparse.ArgumentParser, presets: dict, argv=None):
-    """preset < TOML file < --set KEY=VALUE. Unknown keys are errors naming the key."""
+    """preset < TOML file < --set KEY=VALUE. Unknown keys, values of the wrong type (as the
+    preset's) or out of range (`RULES`) are errors naming the key (SystemExit, no traceback),
+    raised before anything is written."""
     args = ap.parse_args(argv)
     params = dict(presets[args.preset])
     if args.config:
-        with open(args.config, "rb") as fh:
-            cfg = tomllib.load(fh)
+        try:
+            with open(args.config, "rb") as fh:
+                cfg = tomllib.load(fh)
+        except FileNotFoundError:
+            raise SystemExit(f"error: --config {args.config}: no such file") from None
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise SystemExit(f"error: --config {args.config} is not a readable TOML file: {exc}") from None
         params.update(_checked(cfg, params, f"{args.config}"))
     for item in args.set:
         if "=" not in item:
@@ -59,10 +67,57 @@ def resolve_params(ap: argparse.ArgumentParser, presets: dict, argv=None):
     return params, args
 
 
+def _num(lo=None, hi=None, lo_open=True, hi_open=True, integer=False, choices=None):
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            return False
+        if not math.isfinite(v) or (choices is not None and v not in choices):
+            return False
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            return False
+        return not (hi is not None and (v >= hi if hi_open else v > hi))
+
+    rng = (f"one of {list(choices)}" if choices else
+           (("an integer" if integer else "a finite number") +
+            (f" {'>' if lo_open else '>='} {lo}" if lo is not None else "") +
+            (f" and {'<' if hi_open else '<='} {hi}" if hi is not None else "")))
+    return check, rng
+
+
+_POS, _FRAC, _COUNT = _num(0), _num(0, 1), _num(1, lo_open=False, integer=True)
+#: allowed values of the scenes' parameters by name (a list value: each element)
+RULES = dict(
+    n=_num(2, lo_open=False, integer=True), d=_num(choices=(2, 3), integer=True), samples=_COUNT, sweeps=_COUNT,
+    seed=_num(0, lo_open=False, integer=True), max_cycles=_COUNT, bins=_COUNT, n_fit_min=_COUNT, ns=_COUNT,
+    phi_g=_num(0, 1, lo_open=False), phi_start=_FRAC, phi0=_FRAC, phi_mct=_FRAC, phi_r=_FRAC, x=_FRAC,
+    c=_FRAC, p0=_POS, max_strain=_POS, step=_POS, strain_max=_POS, anneal_step=_POS, snap_every=_POS,
+    eps_min=_POS, tol=_POS, dphi0=_POS, dphi_min=_POS, dphi_p=_POS, e_jam=_POS, dec_steps=_POS, swap_window=_POS,
+    poisson=_POS, eps_r=_POS, strains=_num(0, lo_open=False),
+)
+
+
 def _checked(new: dict, known: dict, where: str) -> dict:
     bad = [k for k in new if k not in known]
     if bad:
         raise SystemExit(f"error: unknown parameter(s) {bad} in {where}; known: {sorted(known)}")
+    for k, v in new.items():
+        ref = known[k]
+        number = isinstance(ref, (int, float)) and not isinstance(ref, bool)
+        if isinstance(ref, (list, tuple)) != isinstance(v, (list, tuple)) or (
+                isinstance(ref, str) and not isinstance(v, str)) or (
+                number and (isinstance(v, bool) or not isinstance(v, (int, float)))) or (
+                isinstance(ref, int) and number and not isinstance(v, int)):
+            want = "a list" if isinstance(ref, (list, tuple)) else type(ref).__name__
+            raise SystemExit(f"error: parameter {k} in {where} must be {want} like the preset's {ref!r}, got {v!r}")
+        if k in RULES:
+            ok, rng = RULES[k]
+            vals = v if isinstance(v, (list, tuple)) else [v]
+            if isinstance(v, (list, tuple)) and not v:
+                raise SystemExit(f"error: parameter {k} in {where} must not be an empty list")
+            for x in vals:
+                if not ok(x):
+                    raise SystemExit(f"error: parameter {k} in {where} must be {rng}"
+                                     f"{' (each element)' if isinstance(v, (list, tuple)) else ''}, got {v!r}")
     return new
 
 
@@ -72,9 +127,20 @@ def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:
     ``count_keys`` (how many samples: changing them adds or leaves out whole samples, each of
     which is made with the same per-sample parameters); params.json then records the new value."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise SystemExit(f"error: --out {out} exists and is not a folder; choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SystemExit(f"error: --out {out}: cannot create the output folder ({exc})") from None
     pf = out / "params.json"
     clean = to_jsonable(params)
+    # NOTE: params.json of a folder without any result (a command that failed before its first
+    # sample) binds nothing: it is replaced rather than refusing the corrected command
+    if pf.exists() and not any(q.is_file() and q.name != "params.json" and not q.name.endswith(".lock")
+                               and ".tmp" not in q.name
+                               for q in out.rglob("*")):
+        pf.unlink()
     if pf.exists():
         stored = json.loads(pf.read_text())
         old = stored.get("params", {})
