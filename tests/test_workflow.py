@@ -33,6 +33,12 @@ def test_params_stored_and_rerun_with_other_params_refused(tmp_path):
     stored = json.loads((out / "params.json").read_text())
     assert stored["params"]["n"] == 64 and "git" in stored["provenance"]
     prepare_out(tmp_path / "o", dict(n=64, preset="small"))  # same: fine
+    # no result in the folder yet (a command that failed early): params.json binds nothing
+    prepare_out(tmp_path / "o", dict(n=65, preset="small"))
+    assert json.loads((out / "params.json").read_text())["params"]["n"] == 65
+    prepare_out(tmp_path / "o", dict(n=64, preset="small"))
+    (out / "samples").mkdir()
+    (out / "samples" / "s0.h5").write_bytes(b"a result")
     with pytest.raises(SystemExit, match="other parameters"):
         prepare_out(tmp_path / "o", dict(n=65, preset="small"))
     # the sample count may change (whole samples added or left out); params.json records it
