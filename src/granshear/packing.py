@@ -85,9 +85,11 @@ class Packing:
         dia = np.array(self.diameters, dtype=float, copy=True).reshape(-1)
         if dia.shape != (n,):
             raise ValueError(f"diameters must have shape ({n},) to match positions, got {dia.shape}")
-        if not np.all(np.isfinite(dia)) or np.any(dia <= 0):
-            raise ValueError("diameters must be finite and > 0 (found min "
-                             f"{np.nanmin(dia) if dia.size else 'n/a'})")
+        bad = ~np.isfinite(dia) | (dia <= 0)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise ValueError(f"diameters must be finite and > 0: {int(bad.sum())} are not (first: diameters[{i}] = "
+                             f"{float(dia[i])!r})")
         box = np.array(self.box, dtype=float, copy=True).reshape(-1)
         if box.shape != (d,):
             raise ValueError(f"box must hold the {d} edge lengths (L_x, L_y{', L_z' if d == 3 else ''}), "
@@ -241,7 +243,17 @@ class Packing:
             from .io import read_lammps_data
 
             return cls(**read_lammps_data(path, d=d))
-        return cls.from_ase(aseio.read(path, format=format), d=d)
+        if format is None and not path.endswith((".xyz", ".extxyz")):
+            raise ValueError(f"Packing.read({path!r}): unknown format; use a .xyz/.extxyz (extended XYZ) or "
+                             ".data/.lmp (LAMMPS data) file, or pass format=")
+        try:
+            atoms = aseio.read(path, format=format or "extxyz")
+        except (FileNotFoundError, PermissionError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - ASE's parsers raise many types
+            raise ValueError(f"Packing.read({path!r}): not a readable {format or 'extended XYZ'} file "
+                             f"({type(exc).__name__}: {exc})") from exc
+        return cls.from_ase(atoms, d=d)
 
 
 def _check_phi(phi, name="phi"):
