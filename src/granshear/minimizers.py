@@ -10,12 +10,16 @@ method that fails raises `NotConvergedError` (nothing unconverged is accepted si
 """
 from __future__ import annotations
 
-from dataclasses import asdict
+import math
+import time
+from dataclasses import asdict, dataclass, fields
 from typing import Optional
+
+import numpy as np
 
 from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
 
-__all__ = ["MINIMIZERS", "resolve_minimizer", "relax"]
+__all__ = ["MINIMIZERS", "NewtonParams", "resolve_minimizer", "relax"]
 
 #: name -> one-line description of every minimiser ``minimizer=`` accepts (``None`` = the default).
 MINIMIZERS = {
@@ -24,26 +28,76 @@ MINIMIZERS = {
     "sd": "LAMMPS steepest descent (reference only; slow)",
     "quickmin": "LAMMPS quickmin damped dynamics (reference only)",
     "hftn": "LAMMPS Hessian-free truncated Newton (reference only)",
+    "newton": "hybrid: LAMMPS FIRE to a mean force newton_switch, then Newton with line search on the "
+              "contact Hessian (granshear.newton), certified by LAMMPS' forces; FIRE fallback",
 }
 
 
+@dataclass
+class NewtonParams(FireParams):
+    """`FireParams` (used by the FIRE phases) plus the Newton phase of ``minimizer="newton"``.
+
+    newton_switch: FIRE runs until the mean residual force per particle is below it, then
+    Newton takes over (`granshear.newton.newton_minimize`); newton_maxiter: Newton iterations
+    before falling back to FIRE; newton_lam0: first Levenberg-Marquardt shift (x k_v) tried when
+    the Hessian block is not positive definite; newton_max_move: largest displacement of one
+    particle per Newton step (in mean diameters); newton_skin: Verlet skin of the contact model.
+    The result is accepted only when LAMMPS' own forces meet the paper's rule (mean residual
+    force per particle < tol); otherwise FIRE finishes (and says so in the message).
+    """
+
+    newton_switch: float = 1e-6
+    newton_maxiter: int = 12
+    newton_lam0: float = 1e-8
+    newton_max_move: float = 0.05
+    newton_skin: float = 0.1
+
+    def validate(self):
+        super().validate()
+        if self.min_style != "fire":
+            raise ValueError(f"min_style of the newton hybrid's FIRE phases must be 'fire', got {self.min_style!r}")
+        for name in ("newton_switch", "newton_lam0", "newton_max_move", "newton_skin"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        v = self.newton_maxiter
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"newton_maxiter must be an integer >= 0, got {v!r}")
+        return self
+
+    def fire(self, **over) -> FireParams:
+        """The plain FIRE settings (with ``over`` applied)."""
+        kw = {f.name: getattr(self, f.name) for f in fields(FireParams)}
+        kw.update(over)
+        return FireParams(**kw)
+
+
 def resolve_minimizer(minimizer=None, **fire) -> FireParams:
-    """The `FireParams` for ``minimizer`` (None = default, a `FireParams`, or a name of
-    `MINIMIZERS`), with FireParams fields in ``fire`` overriding (never mutates the caller's)."""
+    """The parameters for ``minimizer`` (None = default = the paper's FIRE, a `FireParams` or
+    `NewtonParams`, a name of `MINIMIZERS`, or a stored ``asdict(params)`` dict: a dict without
+    newton_* keys gives a `FireParams`, so a run stored before "newton" existed resolves to
+    exactly its FireParams), with fields in ``fire`` overriding (never mutates the caller's).
+    NOTE: the default stays FIRE: measured in benchmarks/bench_minimisers.py, see docs/minimisers.md."""
     if minimizer is None:
         p = FireParams()
     elif isinstance(minimizer, FireParams):
-        p = FireParams(**asdict(minimizer))
+        p = type(minimizer)(**asdict(minimizer))
+    elif isinstance(minimizer, dict):
+        cls = NewtonParams if any(k.startswith("newton_") for k in minimizer) else FireParams
+        unknown = set(minimizer) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise TypeError(f"unknown minimiser parameter(s) {sorted(unknown)} in the stored minimiser dict")
+        p = cls(**minimizer)
     elif isinstance(minimizer, str):
         if minimizer not in MINIMIZERS:
             raise ValueError(f"minimizer must be one of {sorted(MINIMIZERS)} (or a FireParams, or None), "
                              f"got {minimizer!r}")
-        p = FireParams(min_style=minimizer)
+        p = NewtonParams() if minimizer == "newton" else FireParams(min_style=minimizer)
     else:
         raise TypeError(f"minimizer must be a FireParams, a min_style string or None, got {type(minimizer).__name__}")
     for k, v in fire.items():
-        if k not in FireParams.__dataclass_fields__:
-            raise TypeError(f"unknown minimiser parameter {k!r}; known: {sorted(FireParams.__dataclass_fields__)}")
+        if k not in type(p).__dataclass_fields__:
+            raise TypeError(f"unknown minimiser parameter {k!r}; known: {sorted(type(p).__dataclass_fields__)}")
         setattr(p, k, v)
     return p.validate()
 
@@ -55,7 +109,10 @@ def relax(session: LammpsSession, params: FireParams, halt_energy_per_particle: 
     rule. NOTE: measured here (2D, N = 64, k_v = 1e3): LAMMPS' CG met the paper's tolerance in
     ~400 iterations on most AQS steps but stalled (line-search alpha ~ 4e-3, force stuck at
     ~1e-2) on ~1 step in 8, around plastic events; FIRE then finishes in its usual ~2000.
-    Returns the combined `MinimizeResult` (iterations summed)."""
+    Returns the combined `MinimizeResult` (iterations summed). A `NewtonParams` runs the
+    newton hybrid (`relax_newton`)."""
+    if isinstance(params, NewtonParams):
+        return relax_newton(session, params, halt_energy_per_particle)
     if params.min_style != "cg":
         return session.minimize(params, halt_energy_per_particle=halt_energy_per_particle)
     cap = cg_maxiter or max(2000, 20 * session.n)
@@ -69,4 +126,73 @@ def relax(session: LammpsSession, params: FireParams, halt_energy_per_particle: 
     r2.evaluations += r1.evaluations
     r2.wall_time += r1.wall_time
     r2.message = f"cg stopped on '{r1.stop_reason}' after {r1.iterations} iterations; then fire: {r2.message}"
+    return r2
+
+
+def _cell(session: LammpsSession) -> np.ndarray:
+    L, t = session.box()
+    if session.d == 2:
+        return np.array([[L[0], 0.0], [t[0], L[1]]])
+    return np.array([[L[0], 0.0, 0.0], [t[0], L[1], 0.0], [t[1], t[2], L[2]]])
+
+
+def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_particle: float = -1.0,
+                 _newton=None) -> MinimizeResult:
+    """The newton hybrid: (1) LAMMPS FIRE to a mean force ``newton_switch`` (a halted, unjammed
+    state returns as FIRE left it); (2) Newton on the contact model (`granshear.newton`) to
+    tol/2, centre of mass kept (FIRE conserves it); (3) the state is accepted only if LAMMPS'
+    own forces meet the paper's rule, mean residual force < tol. If the Newton phase fails
+    (no rigid cluster, no positive-definite shift, no descent step, an exception) the state
+    of (1) is restored, and if LAMMPS does not certify, FIRE finishes from the Newton state;
+    either way the message says so, and FIRE's failure raises `NotConvergedError`.
+    Iterations and evaluations count FIRE's plus Newton's (each Newton energy/force
+    evaluation = 1, plus LAMMPS' certifying evaluation)."""
+    from . import newton as nw
+
+    run_newton = _newton or nw.newton_minimize
+    t0 = time.perf_counter()
+    p = params.validate()
+    r1 = session.minimize(p.fire(tol=max(p.newton_switch, p.tol)), halt_energy_per_particle=halt_energy_per_particle,
+                          raise_on_failure=False)
+    if r1.status == "halted_low_energy" or (r1.converged and r1.mean_force < p.tol):
+        return r1
+    x1 = session.positions()
+    note = ""
+    out = None
+    if r1.converged and p.newton_maxiter > 0:
+        try:
+            model = nw.ContactModel(session.diameters, _cell(session), k_v=session.k_v, skin=p.newton_skin)
+            out = run_newton(model, x1, ftol=0.5 * p.tol, max_iter=p.newton_maxiter, max_move=p.newton_max_move,
+                             lam0=p.newton_lam0)
+        except Exception as exc:  # the model must never take the run down: FIRE finishes
+            note = f"newton phase raised {type(exc).__name__}: {exc}"
+    elif not r1.converged:
+        note = f"first FIRE phase stopped on '{r1.stop_reason}' at mean force {r1.mean_force:.2e}"
+    n_ev = 0 if out is None else out.evaluations
+    n_it = 0 if out is None else out.iterations
+    if out is not None and out.converged:
+        x = out.x + (x1.mean(0) - out.x.mean(0))
+        session.set_positions(x)
+        obs = session.observables()
+        n_ev += 1
+        if obs["mean_force"] < p.tol:
+            return MinimizeResult(
+                converged=True, status="converged",
+                message=(f"converged: mean residual force {obs['mean_force']:.3e} (tol {p.tol:.1e}, LAMMPS) after "
+                         f"{r1.iterations} FIRE iterations to {p.newton_switch:.0e} and {n_it} Newton iterations "
+                         f"({out.factorizations} factorisations, max shift {out.lam_max:.1e})"),
+                iterations=r1.iterations + n_it, evaluations=r1.evaluations + n_ev, restarts=r1.restarts,
+                mean_force=obs["mean_force"], max_force=obs["max_force"],
+                energy_per_particle=obs["energy_per_particle"], tol=p.tol, stop_reason="newton",
+                wall_time=time.perf_counter() - t0)
+        note = (f"newton converged in its model (mean force {out.mean_force:.2e}) but LAMMPS measured "
+                f"{obs['mean_force']:.2e} >= tol; FIRE finishes from the Newton state")
+    elif out is not None:
+        note = f"newton phase failed after {n_it} iterations ({out.reason}); FIRE state restored"
+        session.set_positions(x1)
+    r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
+    r2.iterations += r1.iterations + n_it
+    r2.evaluations += r1.evaluations + n_ev
+    r2.wall_time = time.perf_counter() - t0
+    r2.message = f"{note}; fell back to FIRE: {r2.message}"
     return r2

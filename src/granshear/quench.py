@@ -30,6 +30,7 @@ import numpy as np
 
 from .contacts import coordination
 from .lammps_runtime import FireParams, LammpsSession, NotConvergedError
+from .minimizers import relax as relax_min, resolve_minimizer
 from .packing import Packing
 from .provenance import provenance
 
@@ -100,7 +101,9 @@ class QuenchResult:
 
 def _protocol(protocol: Optional[QuenchProtocol], kw: dict) -> QuenchProtocol:
     proto = copy.deepcopy(protocol) if protocol is not None else QuenchProtocol()  # never mutate the caller's
-    fire_keys = set(FireParams.__dataclass_fields__)
+    if "minimizer" in kw:   # a name of granshear.minimizers.MINIMIZERS, a FireParams/NewtonParams, or None
+        proto.fire = resolve_minimizer(kw.pop("minimizer"))
+    fire_keys = set(type(proto.fire).__dataclass_fields__)
     fire_kw = {k: kw.pop(k) for k in list(kw) if k in fire_keys}
     for k, v in kw.items():
         if k not in QuenchProtocol.__dataclass_fields__:
@@ -119,8 +122,9 @@ def quench(packing: Packing, p0: float, protocol: Optional[QuenchProtocol] = Non
 
     Parameters: ``p0`` > 0 in units k_v/D^d (paper: 1e-2 near jamming, 10 over-compressed);
     protocol fields (``e_jam``, ``dphi0``, ``dphi_min``, ``dphi_p``, ``p_rtol``, ``k_v``,
-    ``pair``, ...) and FIRE fields (``tol``, ``dt``, ``tmax``, ``min_style``, ``maxiter``) as
-    keywords. Raises `NotConvergedError` if any minimisation fails (never accepted silently).
+    ``pair``, ...), ``minimizer`` (a name of `granshear.minimizers.MINIMIZERS`; every
+    minimisation goes through `granshear.minimizers.relax`) and FIRE fields (``tol``, ``dt``,
+    ``tmax``, ``min_style``, ``maxiter``) as keywords. Raises `NotConvergedError` if any minimisation fails (never accepted silently).
     """
     if not isinstance(packing, Packing):
         raise TypeError(f"packing must be a granshear.Packing, got {type(packing).__name__}")
@@ -143,7 +147,7 @@ def quench(packing: Packing, p0: float, protocol: Optional[QuenchProtocol] = Non
         def relax(phase, dphi):
             nonlocal n_min, iters
             halt = proto.e_jam if (proto.early_unjammed_stop and phase == "jam") else -1.0
-            r = s.minimize(proto.fire, halt_energy_per_particle=halt)
+            r = relax_min(s, proto.fire, halt)
             n_min += 1
             iters += r.iterations
             P = s.pressure()
