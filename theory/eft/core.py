@@ -394,7 +394,7 @@ def _check_background(eps, alpha):
     eps = np.asarray(eps, float)
     alpha = np.asarray(alpha, float)
     if not np.all(np.isfinite(eps)):
-        raise ValueError("eps must be finite")
+        raise ValueError(f"eps (shear strain) must be finite, got {eps!r}")
     if np.any(alpha <= 0) or not np.all(np.isfinite(alpha)):
         raise ValueError(f"alpha (bulk stretch of SM Eq. (finitedef)) must be finite and > 0; got {alpha!r}")
     return eps, alpha

@@ -146,6 +146,8 @@ class PowerLawEFT(EFT):
         """sigma(eps) = A eps sqrt(eps^2 + 4) (eps^2 + 2)^(A-1), SM Eq. (sigma) for this V (alpha = 1)."""
         if np.all(np.asarray(alpha) == 1.0):
             eps = np.asarray(eps, float)
+            if not np.all(np.isfinite(eps)):
+                raise ValueError(f"eps (shear strain) must be finite, got {eps!r}")
             return self.A * eps * np.sqrt(eps**2 + 4.0) * (eps**2 + 2.0) ** (self.A - 1.0)
         return super().stress(eps, alpha)
 

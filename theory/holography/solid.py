@@ -307,6 +307,9 @@ class HolographicSolid:
         """σ(ε), s(ε), … along a strain sweep at fixed T/m, continuation in ε (sorted
         internally, returned in the order given). Returns a :class:`CurveResult`."""
         strains = np.atleast_1d(np.asarray(strains, dtype=float))
+        if strains.ndim != 1 or strains.size == 0:
+            raise ValueError(f"strains must be a non-empty 1D sequence of strains, got shape {strains.shape}")
+        self._check(0.0, T_over_m)
         for e in strains:
             self._check(e, T_over_m)
         order = np.argsort(strains)
