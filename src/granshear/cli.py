@@ -55,14 +55,14 @@ def cmd_quench(args):
 
 
 def refuse_existing_run(store, name: str, kind: str, overwrite: bool, resume_hint: str = ""):
-    """Refuse (FileExistsError) a run ``name`` already in ``store`` unless ``--overwrite``; the
-    message names both kinds when the stored run is of another kind than ``kind``."""
+    """Refuse (SystemExit, no traceback) a run ``name`` already in ``store`` unless ``--overwrite``;
+    the message names both kinds when the stored run is of another kind than ``kind``."""
     if overwrite or not store.has_run(name):
         return
     old = store.run_attrs(name).get("kind")
     what = (f"holds a run '{name}' of kind {old!r} (this command makes a {kind!r} run)" if old != kind
             else f"already holds run '{name}' (kind {kind!r})")
-    raise FileExistsError(f"{store.path} {what}; use another --name{resume_hint} or --overwrite to replace it")
+    raise SystemExit(f"error: {store.path} {what}; use another --name{resume_hint} or --overwrite to replace it")
 
 
 def cmd_info(args):
