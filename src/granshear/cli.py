@@ -60,7 +60,7 @@ def refuse_existing_run(store, name: str, kind: str, overwrite: bool, resume_hin
     if overwrite or not store.has_run(name):
         return
     old = store.run_attrs(name).get("kind")
-    what = (f"holds a run '{name}' of kind {old!r} (this command makes a {kind!r} run)" if old != kind
+    what = (f"holds a run '{name}' of kind {old!r} (this command makes a run of kind {kind!r})" if old != kind
             else f"already holds run '{name}' (kind {kind!r})")
     raise SystemExit(f"error: {store.path} {what}; use another --name{resume_hint} or --overwrite to replace it")
 
