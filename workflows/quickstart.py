@@ -126,7 +126,8 @@ def plot(st, res, out: Path):
         ax[1].plot(res["eps_b"], res["sigma_b"], "v", ms=8, color="C1", label="largest stress drop (breaking point)")
     ax[1].set(xlabel="strain $\\epsilon$", ylabel="$\\sigma$ ($k_v/D^3$)",
               title=f"AQS, $P_0$ = {res['p0']:g}, N = {res['n']}")
-    ax[1].legend(fontsize=8)
+    if ax[1].get_legend_handles_labels()[0]:
+        ax[1].legend(fontsize=8)
     sel = (eps >= 1e-2) & (sig > 0)
     ax[2].loglog(eps[sel], sig[sel], ".", ms=3, label="simulation")
     if np.isfinite(res.get("nu", np.nan)):

@@ -79,6 +79,28 @@ def _check_swapmc(st, t: dict):
         st.require_params("swapmc", _swapmc_params(t), kind="swapmc", only_stored=True)
 
 
+def _check_stages(st, t: dict):
+    """Compare every stored stage of a sample with task ``t`` before anything is written."""
+    from .packing import random_packing
+
+    _check_swapmc(st, t)
+    if st.has_run("quench"):
+        start = None
+        if t["phi_g"] is None:
+            start = random_packing(t["n"], t["d"], t["phi_start"], seed=t["seed"])
+        elif _complete_swapmc(st, t):
+            start = st.read_packing("swapmc")
+        _check_quench(st, t, start)
+    if st.has_run("shear"):
+        a = st.require_params("shear", dict(step=t["step"], k_v=t["k_v"]), kind="aqs", only_stored=True)
+        old = dict(max_strain=(a["params"].get("waypoints") or [None])[-1],
+                   tol=(a["params"].get("minimizer") or {}).get("tol"))
+        diff = sorted(k for k, v in old.items() if v is not None and v != t[k])
+        if diff:
+            raise ValueError(f"{st.path}: run 'shear' was made with other parameters (differ: {diff}; stored "
+                             f"{ {k: old[k] for k in diff} }); use another store or remove/overwrite it")
+
+
 def _check_quench(st, t: dict, start):
     """Refuse a stored quench stage made with other parameters, or from another start, than ``t``."""
     a = st.require_params("quench", dict(p0=t["p0"], k_v=t["k_v"], dphi0=t["dphi0"], dphi_min=t["dphi_min"],
@@ -87,7 +109,7 @@ def _check_quench(st, t: dict, start):
     if tol != t["tol"]:
         raise ValueError(f"{st.path}: run 'quench' was made with other parameters (differ: ['tol']; stored {tol}, "
                          f"requested {t['tol']}); use another store or remove/overwrite it")
-    if "start" in st.run_packings("quench"):
+    if start is not None and "start" in st.run_packings("quench"):
         s0 = st.read_run_packing("quench", "start")
         if s0.n != start.n or s0.d != start.d or not np.array_equal(s0.positions, start.positions):
             raise ValueError(f"{st.path}: run 'quench' was started from another packing than this task's "
@@ -114,9 +136,9 @@ def sample_task(task: dict, path) -> dict:
         a = st.require_params("sample", t, kind="sample", ignore=("prep",))
         if a.get("complete"):
             return dict(a["result"])
-    else:
+    _check_stages(st, t)
+    if not st.has_run("sample"):  # (written once the stored stages are known to match)
         st.create_run("sample", "sample", t)
-    _check_swapmc(st, t)
     t0 = time.perf_counter()
     summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], p0=t["p0"], n=t["n"], d=t["d"])
 
@@ -140,7 +162,7 @@ def sample_task(task: dict, path) -> dict:
 
     # -- quench
     if st.has_run("quench"):
-        _check_quench(st, t, start)
+        _check_quench(st, t, start)  # (the start is known now also for a swap-MC preparation)
     if st.has_run("quench") and st.run_attrs("quench").get("complete"):
         q = st.run_attrs("quench")["result"]
         p0_pack = st.read_run_packing("quench", "p0")
