@@ -11,11 +11,12 @@ run open for writing (from `Store.create_run` / the first log append of an incom
   waits for it (at most ``WAIT_S`` seconds), then writes on top of the committed file: every
   transaction copies the *current* file under the lock, so no committed update is lost;
 - the kernel drops the lock when the holder dies (SIGKILL included): a killed run is resumed by
-  the next command without any stale-lock cleanup.
+  the next command without any stale-lock cleanup (the file a killed holder leaves is reused).
 
 Within one process the lock is shared by every `Store` of the same path (a registry keyed by
 the real path; threads are serialised by a per-path RLock). A forked child does not inherit it
-(the holder records its pid). The lock file is left in place (removing it would race).
+(the holder records its pid). The holder removes the lock file when it lets go (safe: a lock
+taken on a removed file is taken again on the current one).
 """
 from __future__ import annotations
 
@@ -103,20 +104,29 @@ def _acquire(h: _Holder, wait: float):
             os.close(h.fd)
     h.fd, h.pid, h.runs, h.checked = None, None, set(), False
     lp = lock_path(h.path)
-    fd = os.open(lp, os.O_RDWR | os.O_CREAT, 0o644)
     t0 = time.monotonic()
     while True:
+        fd = os.open(lp, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            break
         except BlockingIOError:
+            os.close(fd)
             info = _read_info(h.path)
             if info.get("runs") or time.monotonic() - t0 > wait:
-                os.close(fd)
                 raise StoreLockedError(
                     f"{h.path} is locked for writing by {_describe(info)}; wait for it to finish or write "
                     f"to another store (the lock is {lp}; it is released when that process ends)") from None
             time.sleep(0.05)
+            continue
+        # NOTE: the holder removes the lock file when it lets go; a lock taken on a file that was
+        # removed meanwhile locks nothing: take it again on the current file
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lp).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
     h.fd, h.pid = fd, os.getpid()
     _write_info(h)
     return True
@@ -126,7 +136,7 @@ def _release(h: _Holder):
     if h.fd is None or h.pid != os.getpid():
         return
     with contextlib.suppress(OSError):
-        os.ftruncate(h.fd, 0)
+        os.unlink(lock_path(h.path))  # (while still holding it: see _acquire)
     fcntl.flock(h.fd, fcntl.LOCK_UN)
     os.close(h.fd)
     h.fd, h.pid, h.checked = None, None, False
