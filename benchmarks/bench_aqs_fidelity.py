@@ -85,12 +85,15 @@ def aqs_kwargs(v: dict) -> dict:
     return kw
 
 
-# Phases, in the order they run: (p0, group, strain reached). Every level is a multiple of
-# 2e-3 (the coarsest step) so every variant lands on it exactly.
+# Phases, in the order they run: (p0, group, strain reached), or ("cost1000",) for the N = 1000
+# cost column. Every level is a multiple of 2e-3 (the coarsest step) so every variant lands on
+# it exactly. NOTE: breadth first and cheap first, measured on the loaded 2-core machine (one
+# worker got ~35-50 % of a core): the step variants at both P0 first, the finest-step tol/CG
+# variants (each >= the reference's cost) over shorter ranges, then the longer strains.
 PHASES = [
-    (10.0, "main", 0.004), (10.0, "fine", 0.004), (1e-2, "main", 0.004), (1e-2, "fine", 0.004),
-    (10.0, "main", 0.01), (1e-2, "main", 0.01), (10.0, "main", 0.02), (1e-2, "main", 0.02),
-    (10.0, "main", 0.05), (10.0, "main", 0.1), (1e-2, "main", 0.04), (10.0, "fine", 0.02),
+    (10.0, "main", 0.004), (1e-2, "main", 0.004), (10.0, "main", 0.01), (1e-2, "main", 0.01),
+    (1e-2, "fine", 0.002), (10.0, "fine", 0.004), ("cost1000",), (10.0, "main", 0.02), (1e-2, "main", 0.02),
+    (10.0, "main", 0.05), (1e-2, "fine", 0.004), (1e-2, "main", 0.04), (10.0, "main", 0.1), (10.0, "fine", 0.02),
     (1e-2, "fine", 0.01), (10.0, "main", 0.15), (1e-2, "main", 0.06), (10.0, "main", 0.2), (1e-2, "main", 0.1),
     (1e-2, "main", 0.15), (1e-2, "main", 0.2),
 ]
@@ -210,7 +213,7 @@ def _run_all(fn, tasks, client):
 
 
 def levels_for(p0, group, until=None):
-    lv = sorted({lev for (p, g, lev) in PHASES if p == p0 and g == group})
+    lv = sorted({ph[2] for ph in PHASES if len(ph) == 3 and ph[0] == p0 and ph[1] == group})
     return [x for x in lv if until is None or x <= until + 1e-12]
 
 
@@ -231,7 +234,14 @@ def cmd_run(args):
                   for pg in p["phi_g"] for s in range(p["samples"])]
         for r in _run_all(state_task, states, client):
             print("state", r, flush=True)
-        for (p0, group, level) in PHASES:
+        for ph in PHASES:
+            if ph == ("cost1000",):
+                if args.cost1000:
+                    t1 = time.perf_counter()
+                    cmd_cost1000(args, client)
+                    print(f"[{time.strftime('%H:%M:%S')}] cost1000: {time.perf_counter() - t1:.0f} s", flush=True)
+                continue
+            p0, group, level = ph
             if p0 not in p["p0"] or (args.until is not None and level > args.until + 1e-12):
                 continue
             tasks = []
@@ -259,22 +269,53 @@ def cmd_run(args):
                 cluster.close()
 
 
-def cmd_cost1000(args):
-    """Cost column at N = 1000: one state (phi_g = 0.62, seed 0), every variant over eps 0 .. strain."""
+def _cached_state(out: Path, p0: float):
+    """A quenched N = 1000 packing at P0 made by benchmarks/make_minimiser_packings.py (random
+    start at phi = 0.62, the paper's quench), stored as the run quench_P<p0> of a state store."""
+    from granshear.packing import Packing
+    from granshear.store import Store
+
+    npz = ROOT / "runs" / "minimisers_cache" / f"q_n1000_d3_p{p0:g}_s0.npz"
+    path = out / f"state_cached_P{p0:g}.h5"
+    st = Store(path)
+    run = f"quench_P{p0:g}"
+    if not (st.has_run(run) and st.run_attrs(run).get("complete")):
+        if not npz.exists():
+            return None
+        z = np.load(npz)
+        pk = Packing(positions=z["positions"], diameters=z["diameters"], box=z["box"], tilt=z["tilt"])
+        st.create_run(run, "quench", dict(source=str(npz.relative_to(ROOT))), overwrite=True)
+        st.finish_run(run, dict(phi_j=float(z["phi_j"]), pressure=float(z["pressure"])), snapshots={"p0": pk})
+    st.close()
+    return path
+
+
+def cmd_cost1000(args, client=None):
+    """Cost column at N = 1000: one state, every variant over eps 0 .. max(strain_1000, step) (fixed-step
+    runs; the first steps, where the packing unjams near P0 = 1e-2). The state: the cached
+    quenched packing of the minimiser benchmark if it exists (random start), else swap MC at
+    phi_g = 0.62 (sweeps_1000) -> quench."""
     from granshear.store import Store
 
     out = Path(args.out) / "n1000"
-    t = dict(DEFAULTS, n=1000, phi_g=0.62, seed=0, p0=args.p0_1000, sweeps=args.sweeps_1000, key="n1000",
-             path=str(out / "state_phig0.62_s0.h5"))
-    print("state", state_task(t), flush=True)
+    out.mkdir(parents=True, exist_ok=True)
     rows = []
     for p0 in args.p0_1000:
-        for v in active_variants():
+        state = _cached_state(out, p0)
+        source = "cached random-start quench (runs/minimisers_cache)"
+        if state is None:
+            t = dict(DEFAULTS, n=1000, phi_g=0.62, seed=0, p0=[p0], sweeps=args.sweeps_1000, key="n1000",
+                     path=str(out / "state_phig0.62_s0.h5"))
+            print("state", _run_all(state_task, [t], client)[0], flush=True)
+            state, source = Path(t["path"]), f"swap MC phi_g = 0.62, {args.sweeps_1000} sweeps, quench"
+        tasks = [dict(key=f"n1000_P{p0:g}_{v['name']}", p0=p0, variant=v, levels=[max(args.strain_1000, v["step"])],
+                      k_v=DEFAULTS["k_v"], state=str(state), path=str(out / f"P{p0:g}_{v['name']}.h5"))
+                 for v in active_variants(verbose=False)]
+        for v, r in zip(active_variants(verbose=False), _run_all(shear_task, tasks, client)):
             path = out / f"P{p0:g}_{v['name']}.h5"
-            r = shear_task(dict(key=v["name"], p0=p0, variant=v, levels=[args.strain_1000], k_v=DEFAULTS["k_v"],
-                                state=t["path"], path=str(path)))
             lg = Store(path, create=False).read_log("seg0") if not r.get("failed") else None
-            row = dict(p0=p0, n=1000, variant=v["name"], strain=args.strain_1000, failed=r.get("failed"))
+            row = dict(p0=p0, n=1000, variant=v["name"], strain=max(args.strain_1000, v["step"]), failed=r.get("failed"),
+                       state=source)
             if lg is not None:
                 e = float(lg["strain"][-1] - lg["strain"][0])
                 row.update(minimizations_per_strain=(len(lg["strain"]) - 1) / e,
@@ -299,11 +340,13 @@ def main(argv=None):
     r.add_argument("--p0", type=float, nargs="+", default=DEFAULTS["p0"])
     r.add_argument("--sweeps", type=int, default=DEFAULTS["sweeps"], help="swap-MC production sweeps per state")
     r.add_argument("--until", type=float, default=None, help="run only the phases up to this strain")
+    r.add_argument("--no-cost1000", dest="cost1000", action="store_false", help="skip the N = 1000 cost phase")
     c = sub.add_parser("cost1000", help="cost column at N = 1000")
     c.add_argument("--out", default=str(OUT))
-    c.add_argument("--p0-1000", type=float, nargs="+", default=[1e-2])
-    c.add_argument("--sweeps-1000", type=int, default=100000)
-    c.add_argument("--strain-1000", type=float, default=0.002)
+    for q in (r, c):
+        q.add_argument("--p0-1000", type=float, nargs="+", default=[1e-2])
+        q.add_argument("--sweeps-1000", type=int, default=30000)
+        q.add_argument("--strain-1000", type=float, default=0.001, help="strain range (at least one step)")
     a = sub.add_parser("analyse", help="JSON, charts and docs data from the stores")
     a.add_argument("--out", default=str(OUT))
     a.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "aqs_fidelity.json"))
