@@ -3,10 +3,11 @@
     [swap MC at phi_g | random start] -> quench to phi_j and P0 -> AQS shear to max_strain
 
 Everything goes to one per-sample HDF5 store (runs ``swapmc``, ``quench``, ``shear`` and a
-final ``sample`` run holding the summary; ``complete`` marks it done). Calling `sample_task`
-again on the same store skips every finished stage and resumes AQS from its last complete
-step, so a killed ensemble restarts where it stopped. Used by `granshear.ensemble` and the
-workflow scenes.
+``sample`` run recording the task, then holding the summary; ``complete`` marks it done).
+Calling `sample_task` again on the same store skips every finished stage and resumes AQS from
+its last complete step, so a killed ensemble restarts where it stopped; every reused stage is
+compared with the request first and a mismatch refused listing the keys (docs/reliability.md).
+Used by `granshear.ensemble` and the workflow scenes.
 """
 from __future__ import annotations
 
