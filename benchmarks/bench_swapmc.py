@@ -144,7 +144,7 @@ def cost(store_path, stop_after=None, resume=False):
     cpu0 = time.process_time()
     r = equilibrate(c["n"], 3, c["phi"], c["sweeps"], seed=c["seed"], swap_fraction=0.2, swap_window=c["swap_window"],
                     tune_sweeps=c["tune_sweeps"], max_lag=c["max_lag"], store=store_path, run_name="g062",
-                    checkpoint_every=10_000, resume=resume, stop_after=stop_after)
+                    checkpoint_every=10_000, resume=resume, overwrite=not resume, stop_after=stop_after)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - cpu0
     print(f"cost: complete={r.complete} wall {wall:.0f} s, cpu {cpu:.0f} s this piece", flush=True)
