@@ -162,10 +162,9 @@ shear.aqs(p, 60e-4, 1e-4, store=st, run="aqs", flush_every=3, flush_seconds=1e9)
 
 
 def test_resume_after_kill_equals_uninterrupted(tmp_path):
-    """A run killed (SIGKILL) mid-way resumes from its last complete step and gives the same
-    curve as an uninterrupted run. NOTE: equal to 1e-9 x P, not bitwise: the resumed LAMMPS
-    instance rebuilds its neighbour lists in another order, so round-off differs at 1e-16 and
-    FIRE stops at a slightly different point inside the same minimum (tolerance 1e-11)."""
+    """A run killed (SIGKILL) mid-way resumes from its last checkpoint and gives the
+    uninterrupted run's curve bit for bit (both restart LAMMPS at every checkpoint,
+    granshear.shear.checkpoints; more kill points in test_exact_resume.py)."""
     p = jammed(32, 2)
     path = tmp_path / "run.h5"
     st = Store(path)
@@ -191,12 +190,11 @@ def test_resume_after_kill_equals_uninterrupted(tmp_path):
     resumed = shear.aqs(p, 60e-4, 1e-4, store=st, run="aqs", flush_every=3, flush_seconds=1e9)
     assert 8 <= resumed.resumed_from < 60
     assert st.run_attrs("aqs")["complete"]
-    full = shear.aqs(p, 60e-4, 1e-4)
+    full = shear.aqs(p, 60e-4, 1e-4, flush_every=3)
     assert resumed.n_steps == full.n_steps == 60
     np.testing.assert_array_equal(resumed.step, np.arange(61))
-    np.testing.assert_allclose(resumed.strain, full.strain, rtol=0, atol=1e-15)
-    assert np.max(np.abs(resumed.stress - full.stress)) < 1e-9 * full.pressure.max()
-    np.testing.assert_allclose(resumed.pressure, full.pressure, rtol=1e-9)
+    for col in ("strain", "stress", "pressure", "energy", "iterations"):
+        np.testing.assert_array_equal(getattr(resumed, col), getattr(full, col))
     # calling again on a complete run returns the stored result without recomputing
     again = shear.aqs(p, 60e-4, 1e-4, store=st, run="aqs")
     np.testing.assert_array_equal(again.stress, resumed.stress)
@@ -315,13 +313,14 @@ def test_decompress_to_jamming_keeps_strain():
 
 def test_decompress_resume_gives_the_same_phi_j(tmp_path):
     """A decompression stopped after k of its steps (max_steps = k: NotConvergedError, the k
-    steps stored) and called again resumes from the stored checkpoint and ends at the same phi_j
-    and phi_unjammed as an uninterrupted one (to 1e-12), with the same phi path; a complete run
-    is then returned from the store."""
+    steps stored) and called again resumes from its last checkpoint (every flush_every = 2
+    steps, before step k) and is bit for bit the uninterrupted run with the same checkpoint
+    interval: same phi path, pressures, phi_j and phi_unjammed; a complete run is then returned
+    from the store."""
     p = jammed(32, 2)
     r0 = shear.aqs(p, 0.01, 1e-3).packing
     sched = lambda P: -1e-3 if P > 0.5 else -2e-4  # noqa: E731  (two bands, crossed after the stop)
-    ref = shear.decompress_to_jamming(r0, schedule=sched)
+    ref = shear.decompress_to_jamming(r0, schedule=sched, flush_every=2)
     assert ref.jammed_input and ref.steps >= 6
     k = ref.steps // 2
     st = Store(tmp_path / "d.h5")
@@ -332,11 +331,11 @@ def test_decompress_resume_gives_the_same_phi_j(tmp_path):
     assert not a["complete"] and a["last_complete_step"] == k
     np.testing.assert_allclose(st.read_log("dec")["phi"], ref.log["phi"][:k + 1], rtol=0, atol=1e-13)
     res = shear.decompress_to_jamming(r0, schedule=sched, store=st, run="dec", flush_every=2)
-    assert res.resumed_from == k and res.steps == ref.steps
-    assert res.phi_j == pytest.approx(ref.phi_j, abs=1e-12)
-    assert res.phi_unjammed == pytest.approx(ref.phi_unjammed, abs=1e-12)
-    np.testing.assert_allclose(res.log["phi"], ref.log["phi"], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(st.read_log("dec")["phi"], ref.log["phi"], rtol=0, atol=1e-12)
+    assert res.resumed_from == 2 * ((k - 1) // 2) and res.steps == ref.steps
+    assert res.phi_j == ref.phi_j and res.phi_unjammed == ref.phi_unjammed
+    for col in ("phi", "pressure", "stress", "energy", "iterations"):
+        np.testing.assert_array_equal(res.log[col], ref.log[col])
+        np.testing.assert_array_equal(st.read_log("dec")[col], ref.log[col])
     assert res.log["energy"][-1] < 1e-13 < res.log["energy"][-2]
     assert st.run_attrs("dec")["complete"] and st.run_attrs("dec")["result"]["phi_j"] == pytest.approx(ref.phi_j)
     assert st.read_run_packing("dec", "jammed").phi == pytest.approx(ref.phi_j, abs=1e-12)
@@ -408,7 +407,15 @@ def test_stored_run_refuses_another_kind(tmp_path):
     st = Store(tmp_path / "s.h5")
     st.create_run("r", "aqs", {"a": 1})
     st.append_log("r", {}, snapshots={"initial": p})
-    with pytest.raises(ValueError, match="of kind 'aqs', not 'frictional_aqs'"):
+    with pytest.raises(ValueError, match="is a 'aqs' run, not 'frictional_aqs'"):
         _stored_run(st, "r", {"a": 1}, p, resume=True, overwrite=False, kind="frictional_aqs")
     _, attrs, _ = _stored_run(st, "r", {"a": 1}, p, resume=True, overwrite=False, kind="aqs")
     assert attrs["kind"] == "aqs"
+    # a run of another kind without an 'initial' packing (a quench run, a swap-MC run) is
+    # refused too, never treated as half-created and replaced (issue 16, case 1)
+    st.create_run("q", "quench", {"p0": 0.01})
+    with pytest.raises(ValueError, match="is a 'quench' run, not 'aqs'.*overwrite"):
+        _stored_run(st, "q", {"kind": "aqs"}, p, resume=True, overwrite=False)
+    assert st.run_attrs("q")["kind"] == "quench"
+    _, attrs, ow = _stored_run(st, "q", {"kind": "aqs"}, p, resume=True, overwrite=True)
+    assert attrs is None and ow

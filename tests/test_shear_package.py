@@ -42,9 +42,16 @@ def test_cycle_and_decompression_same_numbers(ref):
     c = shear.cycle(p, 4e-3, 1e-3, symmetric=True)
     np.testing.assert_allclose(c.stress, z["cycle_stress"], rtol=0, atol=1e-12)
     a = shear.aqs(p, 0.03, 1e-3)
+    # NOTE: the single-module code never restarted its LAMMPS instance; the package restarts it at
+    # every checkpoint (exact resume, granshear.shear.checkpoints: here at steps 0, 50, ..., 400 of
+    # 424), which moves FIRE's stopping point inside the same minimum by ~tol (residual force
+    # 1e-11). Measured: the same phi path and phi_j, pressures of the jammed states within 4e-7 (near unjamming, where
+    # contacts close to opening amplify it). Checked at commit 9850b84 (package, no restarts):
+    # identical to 1e-12.
     d = shear.decompress_to_jamming(a.packing)
     np.testing.assert_allclose(d.log["phi"], z["dec_phi"], rtol=0, atol=1e-14)
-    np.testing.assert_allclose(d.log["pressure"], z["dec_pressure"], rtol=0, atol=1e-12)
+    # (the last row is the first unjammed state: its minimisation halts at E/N < 1e-13, P ~ 1e-6 is noise)
+    np.testing.assert_allclose(d.log["pressure"][:-1], z["dec_pressure"][:-1], rtol=0, atol=1e-6)
     assert d.phi_j == pytest.approx(float(z["dec_phi_j"]), abs=1e-14)
 
 

@@ -15,7 +15,8 @@ from ..lammps_runtime import FireParams, LammpsSession, NotConvergedError
 from ..minimizers import relax, resolve_minimizer
 from ..packing import Packing
 from ..provenance import provenance
-from .path import total_strain
+from .checkpoints import RowSink, checkpoint_packing, session_packing
+from .path import flips_of, total_strain
 from .runner import check_packing, stored_run
 
 __all__ = ["paper_decompression_step", "DecompressionResult", "decompress_to_jamming", "compress_to_pressure"]
@@ -105,55 +106,54 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
     state that unjammed is a physical outcome, not a failure; NaN keeps it out of any average
     that does not look at the flag). An input off mechanical equilibrium is a ValueError.
 
-    Store and resume (as `aqs`): with ``store`` and ``run`` the log rows are appended every
-    ``flush_every`` steps / ``flush_seconds`` with a ``checkpoint`` packing (the current, still
-    jammed, state), and at the end both end packings (``jammed``, ``unjammed``) and the result.
+    Store and resume (as `aqs`): every ``flush_every`` steps is a checkpoint (rows and the
+    current, still jammed, packing in one transaction, and a fresh LAMMPS instance from it, with
+    or without a store: `granshear.shear.checkpoints`); rows are also stored after
+    ``flush_seconds``; at the end both end packings (``jammed``, ``unjammed``) and the result.
     Called again after a kill (or after ``max_steps`` was reached: `NotConvergedError`, rows
-    kept) with ``resume=True``, it continues from the last stored step (same run parameters
-    and input required; ``max_steps`` counts all steps, stored ones included); a complete run
-    is returned from the store. ``overwrite=True`` starts it again."""
+    kept) with ``resume=True``, it continues from the last checkpoint, bit for bit the
+    uninterrupted run (same run parameters and input required; ``max_steps`` counts all steps,
+    stored ones included); a complete run is returned from the store. ``overwrite=True`` starts
+    it again."""
     check_packing(packing)
     params = resolve_minimizer(minimizer, **fire)
     eps = total_strain(packing)
+    if isinstance(flush_every, bool) or not isinstance(flush_every, (int, np.integer)) or flush_every < 1:
+        raise ValueError(f"flush_every (steps between checkpoints) must be an integer >= 1, got {flush_every!r}")
+    if not (isinstance(flush_seconds, (int, float)) and flush_seconds > 0):
+        raise ValueError(f"flush_seconds must be a number > 0, got {flush_seconds!r}")
     rp = dict(kind="decompress", e_jam=float(e_jam), k_v=float(k_v), pair=pair, minimizer=asdict(params),
-              strain=float(eps))
+              strain=float(eps), checkpoint_every=int(flush_every))
     st = None
-    start_pk, resumed, log0 = packing, -1, None
+    start_pk, resumed, stored = packing, -1, None
     if store is not None:
         st, attrs, overwrite = stored_run(store, run, rp, packing, resume, overwrite)
         if attrs is not None:
             if attrs.get("complete"):
                 return _decompression_from_store(st, run, -1)
             last = int(attrs["last_complete_step"])
+            flush_every = int(attrs["params"].get("checkpoint_every", flush_every))  # the run keeps its own
             if last >= 0 and "checkpoint" in st.run_packings(run):
-                log0 = {k: list(np.asarray(v)) for k, v in st.read_log(run).items() if k in _DEC_COLUMNS}
+                stored = {k: np.asarray(v) for k, v in st.read_log(run).items() if k in _DEC_COLUMNS}
                 start_pk = st.read_run_packing(run, "checkpoint")
-                resumed = last
+                resumed = int(start_pk.info.get("checkpoint_step", last))  # runs stored before: the last row
             else:
                 overwrite = True  # nothing beyond the input stored: start again
         if resumed < 0:
             st.create_run(run, "decompress", rp, overwrite=overwrite, provenance_=provenance(params=rp))
     t0 = time.perf_counter()
-    log = log0 if log0 is not None else {k: [] for k in _DEC_COLUMNS}
-    buf = {k: [] for k in _DEC_COLUMNS}  # rows not yet in the store
-    last_flush = [time.monotonic()]
-
-    def flush(snapshots, **kw):
-        if st is not None:
-            st.append_log(run, {k: np.asarray(v) for k, v in buf.items()} if buf["phi"] else {},
-                          snapshots=snapshots, **kw)
-        for v in buf.values():
-            v.clear()
-        last_flush[0] = time.monotonic()
+    # rows in memory: the stored ones up to the checkpoint; the sink verifies recomputed stored rows
+    log = {k: list(stored[k][:resumed + 1]) if stored is not None else [] for k in _DEC_COLUMNS}
+    sink = RowSink(st, run, flush_seconds, stored, compare=_DEC_COLUMNS)
 
     bar = None
-    with LammpsSession(start_pk, k_v=k_v, pair=pair, log=log_path) as s:
+    s = LammpsSession(session_packing(start_pk), k_v=k_v, pair=pair, log=log_path)
+    try:
         obs = s.observables()
         if resumed < 0 and obs["mean_force"] > 10 * params.tol and obs["energy_per_particle"] >= e_jam:
             raise ValueError(f"the packing is not at mechanical equilibrium (mean force {obs['mean_force']:.3e} > "
                              f"10 x tol {params.tol:.1e}); minimise it first")
-        m = int(round((eps * s.box()[0][1] - s.box()[1][0]) / s.box()[0][0]))
-        info = dict(strain=eps, tilt_flips=m)
+        info = dict(strain=eps, tilt_flips=flips_of(eps, *s.box()))
         jammed = pk = s.packing(**info)
         P_j = obs["pressure"]
         jammed_input = obs["energy_per_particle"] >= e_jam
@@ -161,14 +161,14 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
         def rec(o, it, p_):
             row = dict(phi=s.phi(), pressure=o["pressure"], stress=o["shear_stress"],
                        energy=o["energy_per_particle"], z=coordination(p_)["z"], iterations=it)
+            sink.add(len(log["phi"]), row)
             for k in _DEC_COLUMNS:
                 log[k].append(row[k])
-                buf[k].append(row[k])
 
         if resumed < 0:
             rec(obs, 0, pk)
             if jammed_input:
-                flush({"initial": packing, "checkpoint": pk})
+                sink.snapshots["initial"] = packing
         elif not jammed_input:
             raise RuntimeError(f"{st.path}: run '{run}': the stored checkpoint is unjammed; pass overwrite=True")
         if jammed_input:
@@ -178,6 +178,14 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
                 bar = tqdm(desc="decompress", unit="step", leave=False)
             try:
                 for k in range(len(log["phi"]) - 1, max_steps):
+                    if k % flush_every == 0 and k > resumed:
+                        # checkpoint + fresh instance, as a resume from here would (exact resume)
+                        ck = checkpoint_packing(jammed, k)
+                        sink.checkpoint(ck)
+                        s.close()
+                        s = LammpsSession(session_packing(ck), k_v=k_v, pair=pair, log=log_path)
+                        obs = s.observables()
+                        jammed, P_j = s.packing(**info), obs["pressure"]
                     dphi = float(schedule(obs["pressure"]))
                     if not dphi < 0:
                         raise ValueError(f"schedule({obs['pressure']}) must return a negative dphi, got {dphi}")
@@ -192,8 +200,6 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
                     if obs["energy_per_particle"] < e_jam:
                         break  # the unjammed row is stored with the result (one transaction, below)
                     jammed, P_j = pk, obs["pressure"]
-                    if len(buf["phi"]) >= flush_every or time.monotonic() - last_flush[0] >= flush_seconds:
-                        flush({"checkpoint": jammed})
                 else:
                     raise NotConvergedError(f"decompression did not unjam in max_steps = {max_steps} steps "
                                             f"(phi = {s.phi():.6f}, P = {obs['pressure']:.3e})"
@@ -202,13 +208,15 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
                                             result=dict(phi=s.phi(), pressure=obs["pressure"], steps=max_steps,
                                                         packing=pk))
             except BaseException:
-                if st is not None and buf["phi"] and buf["energy"][-1] >= e_jam:
-                    flush({"checkpoint": jammed})  # keep the completed (jammed) steps for a resume
+                if st is not None and sink.buf and sink.buf["energy"][-1] >= e_jam:
+                    sink.flush()  # keep the completed (jammed) rows; a resume recomputes them from the checkpoint
                 raise
             finally:
                 if bar is not None:
                     bar.close()
         unjammed = pk
+    finally:
+        s.close()
     L = {k: np.asarray(v) for k, v in log.items()}
     if jammed_input:
         res = DecompressionResult(phi_j=jammed.phi, phi_unjammed=unjammed.phi, strain=eps, packing=jammed,
@@ -220,7 +228,8 @@ def decompress_to_jamming(packing: Packing, *, schedule: Callable[[float], float
                                   packing_unjammed=packing, pressure_jammed=math.nan, log=L, steps=0,
                                   wall_time=time.perf_counter() - t0, jammed_input=False)
         snaps = {"initial": packing, "unjammed": packing}
-    flush(snaps, result=res.summary(), complete=True)
+    sink.snapshots.update(snaps)
+    sink.flush(result=res.summary(), complete=True)
     return res
 
 

@@ -32,7 +32,9 @@ class ShearProtocol:
     halt_energy_per_particle: > 0 stops minimisations of states with E/N below it (unjammed;
     cyclic annealing); relax_initial: minimise the input first (else an input off mechanical
     equilibrium, mean force > eq_factor x tol, is a ValueError); flush_every / flush_seconds:
-    store rows every n steps / s; snapshot_strains / snapshot_every: packings kept.
+    checkpoint every n steps (rows + packing, and a fresh LAMMPS instance from that packing, so
+    that a resume is exact: `granshear.shear.checkpoints`; part of the run's identity) / store
+    rows after s seconds; snapshot_strains / snapshot_every: packings kept.
     """
 
     step: float = 1e-4
@@ -106,7 +108,7 @@ class ShearProtocol:
         return dict(kind=kind, waypoints=[float(w) for w in waypoints], step=float(self.step), k_v=float(self.k_v),
                     pair=self.pair, minimizer=asdict(self.minimizer),
                     halt_energy_per_particle=float(self.halt_energy_per_particle), n=packing.n, d=packing.d,
-                    **(extra or {}))
+                    checkpoint_every=int(self.flush_every), **(extra or {}))
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -19,6 +19,7 @@ from ..minimizers import relax
 from ..packing import Packing
 from ..provenance import provenance, to_jsonable
 from .path import total_strain
+from .checkpoints import RowSink, checkpoint_packing, session_packing
 from .protocol import ShearProtocol
 from .results import make_result, result_from_store
 from .step import LOG_COLUMNS, ShearStep, measure, restore, shear_step
@@ -54,18 +55,14 @@ def open_session(packing, protocol: ShearProtocol, log_path=None, relax_initial=
 
 
 class Recorder:
-    """Observer: buffers rows in memory and (optionally) in the store with a checkpoint packing
-    at every flush, plus labelled snapshots."""
+    """Observer: keeps the rows and labelled snapshots in memory and passes them on to the
+    run's `RowSink` (the store)."""
 
-    def __init__(self, store, run, every, seconds, snapshot_labels: dict):
+    def __init__(self, sink: RowSink, snapshot_labels: dict):
         self.rows = {k: [] for k in LOG_COLUMNS}
         self.snapshots = {}
         self.labels = snapshot_labels  # step index -> label
-        self.writer = None
-        if store is not None:
-            from ..store import StepLogWriter
-
-            self.writer = StepLogWriter(store, run, every=every, seconds=seconds)
+        self.sink = sink
 
     def __call__(self, st: ShearStep):
         r = st.row()
@@ -74,48 +71,49 @@ class Recorder:
         label = self.labels.get(st.index)
         if label is not None:
             self.snapshots[label] = st.packing
-        if self.writer is not None:
-            if label is not None:
-                self.writer.snapshots[label] = st.packing
-            self.writer.add(r, snapshot=("checkpoint", st.packing))
-
-    def keep_final(self, packing):
-        self.snapshots["final"] = packing
-        if self.writer is not None:
-            self.writer.snapshots["final"] = packing
-
-    def flush(self, **kw):
-        if self.writer is not None:
-            self.writer.flush(**kw)
+        self.sink.add(st.index, r, {label: st.packing} if label is not None else None)
 
 
 def jsonable(x):
     return json.loads(json.dumps(to_jsonable(x), sort_keys=True))
 
 
+#: run parameters added after runs were first stored: a stored run that lacks one was made
+#: before it existed and is compared without it (so that it still resumes)
+ADDED_LATER = ("checkpoint_every", "controller")
+#: stored parameters that belong to the run and are not compared: a resumed run keeps its own
+#: (the checkpoint interval decides where its LAMMPS instance restarts, so it must not change)
+RUN_PROPERTIES = ("checkpoint_every",)
+
+
 def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
     """The store of a runner and its run: (Store, attrs of an existing run to continue or None
-    when it is to be created, overwrite). Refuses a run started with other parameters or from
-    another packing (or, if ``kind`` is given, of another kind), and an existing run without
-    resume/overwrite. Used by aqs/cycle/decompress_to_jamming and the frictional pipeline."""
+    when it is to be created, overwrite). Refuses, naming what differs: a run of another kind
+    under the same name (``kind``, default ``run_params["kind"]``), a run started with other
+    parameters or from another packing, and an existing run without resume/overwrite. Used by
+    aqs/cycle/decompress_to_jamming and the frictional pipeline."""
     from ..store import Store
 
     st = store if isinstance(store, Store) else Store(store)
     if not run:
         raise ValueError("run (the name of the run in the store) is required when store is given")
-    if st.has_run(run) and not overwrite and "initial" not in st.run_packings(run):
-        overwrite = True  # killed between creating the run and storing its start: nothing to keep
+    kind = kind if kind is not None else run_params.get("kind")
     if not st.has_run(run) or overwrite:
         return st, None, overwrite
     attrs = st.run_attrs(run)
+    if kind is not None and attrs.get("kind") != kind:
+        raise ValueError(f"{st.path}: run '{run}' is a {attrs.get('kind')!r} run, not {kind!r}: use another run "
+                         "name, or overwrite=True (--overwrite) to replace it")
+    if "initial" not in st.run_packings(run) and int(attrs.get("last_complete_step", -1)) < 0:
+        return st, None, True  # killed between creating the run and storing its start: nothing to keep
     if not resume:
         raise FileExistsError(f"{st.path}: run '{run}' exists; pass resume=True to continue it or "
                               "overwrite=True to replace it")
-    if kind is not None and attrs.get("kind") != kind:
-        raise ValueError(f"{st.path}: run '{run}' is of kind {attrs.get('kind')!r}, not {kind!r}")
-    old, new = attrs["params"], jsonable(run_params)
-    if old != new:
-        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    old = {k: v for k, v in attrs["params"].items() if k not in RUN_PROPERTIES}
+    new_cmp = {k: v for k, v in jsonable(run_params).items()
+               if k not in RUN_PROPERTIES and (k in old or k not in ADDED_LATER)}
+    if old != new_cmp:
+        diff = sorted(k for k in set(old) | set(new_cmp) if old.get(k) != new_cmp.get(k))
         raise ValueError(f"{st.path}: run '{run}' was started with other parameters (differ: {diff}); "
                          "use another run name or overwrite=True")
     init = st.read_run_packing(run, "initial")
@@ -127,9 +125,13 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
 def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtocol, *, kind: str, store=None,
              run: Optional[str] = None, resume: bool = True, overwrite: bool = False,
              observers: Sequence[Callable[[ShearStep], None]] = (), progress: bool = False, log_path=None,
-             stop_when: Optional[Callable[[ShearStep], bool]] = None, extra_params: Optional[dict] = None):
+             extra_params: Optional[dict] = None):
     """Run ``protocol`` along ``waypoints`` (accumulated strains, the first = the packing's) and
-    return a `ShearResult`/`CycleResult` (from the store when one is given)."""
+    return a `ShearResult`/`CycleResult` (from the store when one is given).
+
+    Every ``protocol.flush_every``-th step is a checkpoint: rows and packing stored together
+    and the LAMMPS instance reopened from that packing, with or without a store, so that a
+    resumed run is bit for bit the uninterrupted one (`granshear.shear.checkpoints`)."""
     check_packing(packing)
     pr = protocol
     ctrl = pr.controller()
@@ -137,23 +139,30 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
     run_params = pr.identity(kind, waypoints, packing, extra_params)
     labels = ctrl.snapshot_labels(pr.snapshot_strains, pr.snapshot_every)
 
-    st_obj, start, resumed, initial = None, 0, -1, packing
+    st_obj, start, resumed, initial, stored = None, 0, -1, packing, None
+    every = pr.flush_every
     if store is not None:
-        st_obj, attrs, overwrite = stored_run(store, run, run_params, packing, resume, overwrite)
+        st_obj, attrs, overwrite = stored_run(store, run, run_params, packing, resume, overwrite, kind=kind)
         if attrs is not None:
             if attrs.get("complete"):
                 return result_from_store(st_obj, run, kind, -1)
             last = int(attrs["last_complete_step"])
-            if last >= 0:
+            every = int(attrs["params"].get("checkpoint_every", every))  # the run keeps its own interval
+            if last >= 0 and "checkpoint" in st_obj.run_packings(run):
                 initial = st_obj.read_run_packing(run, "checkpoint")
-                start, resumed = last + 1, last
+                resumed = int(initial.info.get("checkpoint_step", last))  # runs stored before: at the last row
+                start, stored = resumed + 1, st_obj.read_log(run)
+            elif last >= 0:
+                raise RuntimeError(f"{st_obj.path}: run '{run}' has {last + 1} stored rows but no checkpoint; "
+                                   "pass overwrite=True to start it again")
         else:
             st_obj.create_run(run, kind, run_params, overwrite=overwrite,
                               provenance_=provenance(params={**run_params, "protocol": pr.as_dict()}))
             st_obj.append_log(run, {}, snapshots={"initial": packing})
 
     t0 = time.perf_counter()
-    rec = Recorder(st_obj, run, pr.flush_every, pr.flush_seconds, labels)
+    sink = RowSink(st_obj, run, pr.flush_seconds, stored, compare=[c for c in LOG_COLUMNS if c != "wall_time"])
+    rec = Recorder(sink, labels)
     obs_list = [rec] + list(observers or ())
     bar = None
     if progress:
@@ -165,7 +174,7 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
     eps0 = total_strain(initial)
     if start == 0 and abs(eps0 - float(waypoints[0])) > 1e-12:
         raise ValueError(f"the packing is at strain {eps0}, the path starts at {waypoints[0]}")
-    session = open_session(initial, pr, log_path, pr.relax_initial and start == 0)
+    session = open_session(session_packing(initial), pr, log_path, pr.relax_initial and start == 0)
     params, halt = pr.minimizer, pr.halt_energy_per_particle
     try:
         if start == 0:
@@ -174,8 +183,13 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
                 o(prev)
         else:
             ctrl.load_state(initial.info.get("controller", {}))
-            prev = _resumed_step(start - 1, initial, st_obj.read_log(run))
+            prev = _resumed_step(start - 1, initial, stored)
         while True:
+            if prev.index % every == 0 and prev.index >= start:
+                ck = checkpoint_packing(prev.packing, prev.index, ctrl.state())
+                sink.checkpoint(ck)
+                session.close()
+                session = open_session(session_packing(ck), pr, log_path, False)
             target = ctrl.next_target(prev)
             if target is None:
                 break
@@ -186,10 +200,7 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
             for o in obs_list:
                 o(st)
             prev = st
-            if stop_when is not None and stop_when(st):
-                rec.keep_final(st.packing)
-                break
-        rec.flush()
+        sink.flush()
     finally:
         session.close()
         if bar is not None:
