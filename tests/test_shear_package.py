@@ -124,3 +124,24 @@ def test_controller_seam_rejected_trials_are_undone(ref, monkeypatch):
     assert made[0].rejected >= 10
     np.testing.assert_array_equal(r.strain, z["aqs_strain"])
     np.testing.assert_allclose(r.stress, z["aqs_stress"], rtol=0, atol=1e-9)
+
+
+_BAD = [
+    ("step > max_strain", lambda p: shear.aqs(p, 0.01, 0.02), ValueError, r"step \(0.02\) must not exceed the strain"),
+    ("step > cycle leg", lambda p: shear.cycle(p, 0.01, 0.02), ValueError, "shortest leg"),
+    ("flush_every 0", lambda p: shear.aqs(p, 0.01, 1e-3, flush_every=0), ValueError, "flush_every"),
+    ("flush_every 1.5", lambda p: shear.aqs(p, 0.01, 1e-3, flush_every=1.5), ValueError, "flush_every"),
+    ("flush_seconds -1", lambda p: shear.aqs(p, 0.01, 1e-3, flush_seconds=-1), ValueError, "flush_seconds"),
+    ("snapshot_every -1", lambda p: shear.aqs(p, 0.01, 1e-3, snapshot_every=-1), ValueError, "snapshot_every"),
+    ("k_v inf", lambda p: shear.aqs(p, 0.01, 1e-3, k_v=float("inf")), ValueError, "k_v"),
+    ("pair", lambda p: shear.aqs(p, 0.01, 1e-3, pair="exact"), ValueError, "pair"),
+    ("minimizer name", lambda p: shear.aqs(p, 0.01, 1e-3, minimizer="newton!"), ValueError, "minimizer must be one of"),
+    ("decompress flush_every 0", lambda p: shear.decompress_to_jamming(p, flush_every=0), ValueError, "flush_every"),
+]
+
+
+@pytest.mark.parametrize("case,call,exc,match", _BAD, ids=[b[0] for b in _BAD])
+def test_shear_bad_input_names_the_parameter(ref, case, call, exc, match):
+    p, _ = ref
+    with pytest.raises(exc, match=match):
+        call(p)

@@ -52,6 +52,9 @@ def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float =
     if not max_strain > eps0:
         raise ValueError(f"max_strain ({max_strain}) must be larger than the packing's strain ({eps0}): "
                          "for unloading or reversal use granshear.shear.cycle")
+    if isinstance(step, (int, float, np.floating)) and math.isfinite(step) and step > max_strain - eps0 + 1e-15:
+        raise ValueError(f"step ({step:g}) must not exceed the strain range max_strain - start = "
+                         f"{max_strain - eps0:g}: choose a smaller step or a larger max_strain")
     pr = ShearProtocol.build(protocol, minimizer=minimizer, fire=fire, step=step, k_v=k_v, pair=pair,
                              snapshot_strains=snapshot_strains, snapshot_every=snapshot_every,
                              flush_every=flush_every, flush_seconds=flush_seconds, relax_initial=relax_initial)

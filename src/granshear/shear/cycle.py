@@ -51,6 +51,10 @@ def cycle(packing: Packing, strain_max: float, step: float = 1e-4, *, cycles: in
         waypoints = [float(w) for w in waypoints]
         if abs(waypoints[0] - eps0) > 1e-12:
             raise ValueError(f"waypoints must start at the packing's strain {eps0}, got {waypoints[0]}")
+    legs = np.abs(np.diff(np.asarray(waypoints, dtype=float)))
+    if isinstance(step, (int, float, np.floating)) and math.isfinite(step) and legs.size and step > legs.min() + 1e-15:
+        raise ValueError(f"step ({step:g}) must not exceed the shortest leg of the cycle ({legs.min():g}): "
+                         "choose a smaller step")
     pr = ShearProtocol.build(protocol, minimizer=minimizer, fire=fire, step=step, k_v=k_v, pair=pair,
                              snapshot_strains=snapshot_strains, snapshot_every=snapshot_every,
                              flush_every=flush_every, flush_seconds=flush_seconds, relax_initial=relax_initial,
