@@ -88,6 +88,8 @@ def s15_task(task: dict, path) -> dict:
         summary = sample_task(t, path)
         summary["kind"] = "control"
     else:
+        if st.has_run("anneal"):  # a stored stage is reused only if made for this task (keys listed)
+            st.require_params("anneal", {k: v for k, v in task.items() if k != "key"}, kind="anneal")
         if st.has_run("anneal") and st.run_attrs("anneal").get("complete"):
             a = st.run_attrs("anneal")["result"]
             pk = st.read_run_packing("anneal", "p0")
