@@ -20,6 +20,7 @@ taken on a removed file is taken again on the current one).
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import fcntl
 import json
@@ -176,6 +177,14 @@ def close_session(store_path: Path, run: str):
                 _release(h)
             elif h.depth:
                 _write_info(h)
+
+
+@atexit.register
+def _release_all():
+    """At a normal exit, give every held lock up (and remove its file)."""
+    for h in list(_REG.values()):
+        with contextlib.suppress(Exception):
+            _release(h)
 
 
 def release(store_path: Path):
