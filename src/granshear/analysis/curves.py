@@ -24,8 +24,9 @@ __all__ = ["CurveAverage", "average_curves", "NonlinearExponent", "fit_nonlinear
 class CurveAverage(Compute):
     """Average of independent stress–strain curves on a common strain grid.
 
-    Each curve is linearly interpolated onto ``grid`` (default: the strains of the first
-    curve, cut to the range every curve covers); points outside a curve's range do not
+    Each curve is linearly interpolated onto ``grid`` (default: the union of the curves'
+    strains — the fixed path for fixed-step curves, every resolved event for adaptive-step
+    ones — cut to the range every curve covers); points outside a curve's range do not
     count for that curve (``count`` < number of curves there, ``coverage='all'`` drops
     such grid points).
 
@@ -52,7 +53,10 @@ class CurveAverage(Compute):
         cs = [as_curve(*c) for c in curves]
         lo = max(c[0][0] for c in cs)
         hi = min(c[0][-1] for c in cs)
-        grid = cs[0][0] if self.grid is None else self.grid
+        # NOTE: the default grid is the union of the curves' strains: for curves of one fixed-step
+        # path it is that path; for adaptive-step curves (subsets of one fine path, each with its
+        # events resolved at the fine step) it keeps every curve's events at their resolution
+        grid = np.unique(np.concatenate([c[0] for c in cs])) if self.grid is None else self.grid
         if self.coverage == "all":
             if not lo < hi:
                 raise ValueError(f"the curves share no strain range (latest start {lo}, earliest end {hi})")

@@ -23,13 +23,24 @@ __all__ = ["YieldPoint", "yield_point", "yield_c_dependence", "BreakingPoints", 
            "plot_delta_eps_Y"]
 
 
-def noise_level(y) -> float:
-    """Robust noise estimate of a sampled curve: 1.4826 MAD(second differences) / sqrt(6)
-    (exact for white noise on a curve that is smooth on the sampling scale)."""
-    d2 = np.diff(np.asarray(y, float), 2)
-    if d2.size < 3:
+def noise_level(y, x=None) -> float:
+    """Robust noise estimate of a sampled curve: 1.4826 MAD of the residuals r_k of each point
+    from the straight line through its neighbours, each divided by its white-noise standard
+    deviation sqrt(1 + a_k^2 + b_k^2) (a_k, b_k the interpolation weights of the neighbours;
+    exact for white noise on a curve that is smooth on the sampling scale). ``x`` (the strains)
+    matters on a non-uniform grid (adaptive steps); without it, or on a uniform grid, this is
+    1.4826 MAD(second differences) / sqrt(6)."""
+    y = np.asarray(y, float)
+    if y.size < 5:
         return 0.0
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+    if x is None:
+        a = np.full(y.size - 2, 0.5)
+    else:
+        x = np.asarray(x, float)
+        a = (x[2:] - x[1:-1]) / (x[2:] - x[:-2])
+    b = 1.0 - a
+    r = (y[1:-1] - a * y[:-2] - b * y[2:]) / np.sqrt(1.0 + a * a + b * b)
+    return float(1.4826 * np.median(np.abs(r - np.median(r))))
 
 
 class YieldPoint(Compute):
@@ -136,7 +147,7 @@ class YieldPoint(Compute):
                              f"of the data, eps = {eps[-1]:g}); shear further or pass a curve that includes yielding")
         if k == 0:
             raise ValueError("stress has no peak: its largest value is the first point (the curve only decreases)")
-        noise = noise_level(sig)
+        noise = noise_level(sig, eps)
         rise = smax_raw - float(np.min(sig[: k + 1]))
         if not rise > self.snr_min * noise:
             raise ValueError(f"stress looks like noise: its rise to the peak ({rise:.3g}) is not snr_min = "

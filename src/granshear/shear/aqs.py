@@ -16,13 +16,15 @@ from .step import ShearStep
 
 __all__ = ["aqs"]
 
+_ADAPTIVE = ("grow_after", "stress_drop", "work_rtol", "work_atol", "event_e_jam")
+
 
 def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float = 1e3, pair: str = "types",
         minimizer=None, store=None, run: Optional[str] = None, snapshot_strains: Sequence[float] = (),
         snapshot_every: Optional[int] = None, resume: bool = True, overwrite: bool = False,
         observers: Sequence[Callable[[ShearStep], None]] = (), progress: bool = False, flush_every: int = 50,
         flush_seconds: float = 30.0, relax_initial: bool = False, log_path=None,
-        protocol: Optional[ShearProtocol] = None, **fire) -> ShearResult:
+        protocol: Optional[ShearProtocol] = None, max_step: Optional[float] = None, **fire) -> ShearResult:
     """AQS simple shear from the packing's strain to ``max_strain`` in steps ``step`` (paper:
     1e-4), constant volume, minimising after every step (FIRE, mean residual force < tol).
 
@@ -41,11 +43,17 @@ def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float =
     observers : callables receiving every `ShearStep` (index 0 = initial state)
     protocol : a `ShearProtocol` holding all the settings at once; keywords left at their
         defaults do not override it, keywords given with other values do
+    max_step : None (default) = the paper's fixed steps; a strain >= ``step`` = event-resolved
+        adaptive steps (`granshear.shear.control.AdaptiveSteps`): steps grow up to ``max_step``
+        on elastic stretches and are bisected down to ``step`` onto every plastic event; the
+        thresholds ``grow_after``, ``stress_drop``, ``work_rtol``, ``work_atol``,
+        ``event_e_jam`` are keywords too (see `ShearProtocol`)
 
     Returns a `ShearResult` (``.strain``, ``.stress``, ``.pressure``, ``.energy``,
     ``.iterations``, ... and ``.packing`` = the final sheared state).
     """
     check_packing(packing)
+    adaptive = {k: fire.pop(k) for k in _ADAPTIVE if k in fire}
     eps0 = total_strain(packing)
     if not (isinstance(max_strain, (int, float, np.floating)) and math.isfinite(max_strain)):
         raise ValueError(f"max_strain must be a finite number, got {max_strain!r}")
@@ -57,6 +65,7 @@ def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float =
                          f"{max_strain - eps0:g}: choose a smaller step or a larger max_strain")
     pr = ShearProtocol.build(protocol, minimizer=minimizer, fire=fire, step=step, k_v=k_v, pair=pair,
                              snapshot_strains=snapshot_strains, snapshot_every=snapshot_every,
-                             flush_every=flush_every, flush_seconds=flush_seconds, relax_initial=relax_initial)
+                             flush_every=flush_every, flush_seconds=flush_seconds, relax_initial=relax_initial,
+                             max_step=max_step, **adaptive)
     return run_path(packing, [eps0, float(max_strain)], pr, kind="aqs", store=store, run=run, resume=resume,
                     overwrite=overwrite, observers=observers, progress=progress, log_path=log_path)

@@ -17,6 +17,7 @@ from .path import strain_path, total_strain
 from .protocol import ShearProtocol
 from .results import CycleResult
 from .runner import check_packing, run_path
+from .aqs import _ADAPTIVE
 from .step import iter_shear
 
 __all__ = ["cycle", "AnnealResult", "mechanical_anneal"]
@@ -27,14 +28,15 @@ def cycle(packing: Packing, strain_max: float, step: float = 1e-4, *, cycles: in
           store=None, run: Optional[str] = None, snapshot_strains=(), snapshot_every=None, resume=True,
           overwrite=False, observers=(), progress=False, flush_every=50, flush_seconds=30.0,
           relax_initial=False, halt_energy_per_particle: float = -1.0, log_path=None,
-          protocol: Optional[ShearProtocol] = None, **fire) -> CycleResult:
+          protocol: Optional[ShearProtocol] = None, max_step: Optional[float] = None, **fire) -> CycleResult:
     """Cyclic AQS shear at constant volume (SM S6, "Reversibility" and "Mechanically trained").
 
     ``symmetric=False``: ``cycles`` x (0 -> strain_max -> 0), the reversal test with
     eps_r = strain_max; ``symmetric=True``: ``cycles`` x (0 -> strain_max -> -strain_max -> 0).
     ``waypoints`` overrides both (any path starting at the packing's strain).
     Returns a `CycleResult`; ``residual_stress`` = sigma_before(0) - sigma_after(0), i.e. the
-    stress at the first minus at the last visit of eps = 0. Other arguments (``protocol`` too) as `aqs`.
+    stress at the first minus at the last visit of eps = 0. Other arguments (``protocol``,
+    ``max_step`` and its thresholds too: adaptive steps never cross a waypoint) as `aqs`.
     """
     check_packing(packing)
     eps0 = total_strain(packing)
@@ -55,10 +57,11 @@ def cycle(packing: Packing, strain_max: float, step: float = 1e-4, *, cycles: in
     if isinstance(step, (int, float, np.floating)) and math.isfinite(step) and legs.size and step > legs.min() + 1e-15:
         raise ValueError(f"step ({step:g}) must not exceed the shortest leg of the cycle ({legs.min():g}): "
                          "choose a smaller step")
+    adaptive = {k: fire.pop(k) for k in _ADAPTIVE if k in fire}
     pr = ShearProtocol.build(protocol, minimizer=minimizer, fire=fire, step=step, k_v=k_v, pair=pair,
                              snapshot_strains=snapshot_strains, snapshot_every=snapshot_every,
                              flush_every=flush_every, flush_seconds=flush_seconds, relax_initial=relax_initial,
-                             halt_energy_per_particle=halt_energy_per_particle)
+                             halt_energy_per_particle=halt_energy_per_particle, max_step=max_step, **adaptive)
     return run_path(packing, waypoints, pr, kind="cycle", store=store, run=run, resume=resume, overwrite=overwrite,
                     observers=observers, progress=progress, log_path=log_path)
 

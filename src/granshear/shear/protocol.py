@@ -16,7 +16,7 @@ import numpy as np
 
 from ..lammps_runtime import FireParams
 from ..minimizers import resolve_minimizer
-from .control import FixedSteps, StepController
+from .control import AdaptiveSteps, FixedSteps, StepController
 from .path import check_step
 
 __all__ = ["ShearProtocol"]
@@ -35,6 +35,10 @@ class ShearProtocol:
     checkpoint every n steps (rows + packing, and a fresh LAMMPS instance from that packing, so
     that a resume is exact: `granshear.shear.checkpoints`; part of the run's identity) / store
     rows after s seconds; snapshot_strains / snapshot_every: packings kept.
+    max_step: None = the paper's fixed steps (`FixedSteps`); a value >= step = event-resolved
+    adaptive steps (`AdaptiveSteps`: up to max_step on elastic stretches, bisected down to step
+    at every event) with its event thresholds grow_after, stress_drop (relative to P),
+    work_rtol / work_atol (the work check dU = V sigma d_eps), event_e_jam (jammed if E/N > it).
     """
 
     step: float = 1e-4
@@ -48,6 +52,12 @@ class ShearProtocol:
     flush_seconds: float = 30.0
     snapshot_strains: Sequence[float] = ()
     snapshot_every: Optional[int] = None
+    max_step: Optional[float] = None
+    grow_after: int = 2
+    stress_drop: float = 1e-4
+    work_rtol: float = 1e-2
+    work_atol: float = 1e-13
+    event_e_jam: float = 1e-13
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -96,19 +106,31 @@ class ShearProtocol:
         if not (self.eq_factor > 0):
             raise ValueError(f"eq_factor must be > 0, got {self.eq_factor!r}")
         self.snapshot_strains = tuple(float(x) for x in (self.snapshot_strains or ()))
+        if self.max_step is not None:
+            self.controller()  # checks max_step and the thresholds, naming them
         return self
 
     # ------------------------------------------------------------------ use
     def controller(self) -> StepController:
         """A fresh step controller for one run."""
-        return FixedSteps(self.step)
+        if self.max_step is None:
+            return FixedSteps(self.step)
+        return AdaptiveSteps(self.step, self.max_step, grow_after=self.grow_after, stress_drop=self.stress_drop,
+                             work_rtol=self.work_rtol, work_atol=self.work_atol, e_jam=self.event_e_jam)
 
     def identity(self, kind: str, waypoints, packing, extra: Optional[dict] = None) -> dict:
         """The run's stored parameters (compared on resume): what defines its physics."""
         return dict(kind=kind, waypoints=[float(w) for w in waypoints], step=float(self.step), k_v=float(self.k_v),
                     pair=self.pair, minimizer=asdict(self.minimizer),
                     halt_energy_per_particle=float(self.halt_energy_per_particle), n=packing.n, d=packing.d,
-                    checkpoint_every=int(self.flush_every), **(extra or {}))
+                    checkpoint_every=int(self.flush_every), **self._controller_identity(), **(extra or {}))
+
+    def _controller_identity(self) -> dict:
+        if self.max_step is None:
+            return {}  # fixed steps: the parameters as stored before controllers existed
+        return {"controller": dict(name="adaptive", max_step=float(self.max_step), grow_after=int(self.grow_after),
+                                   stress_drop=float(self.stress_drop), work_rtol=float(self.work_rtol),
+                                   work_atol=float(self.work_atol), e_jam=float(self.event_e_jam))}
 
     def as_dict(self) -> dict:
         return asdict(self)

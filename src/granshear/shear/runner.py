@@ -54,20 +54,25 @@ def open_session(packing, protocol: ShearProtocol, log_path=None, relax_initial=
     return s
 
 
+_MISSING = {"fine_index": 0, "trials": 0, "trial_iterations": 0, "event": 0}  # the initial row
+
+
 class Recorder:
     """Observer: keeps the rows and labelled snapshots in memory and passes them on to the
     run's `RowSink` (the store)."""
 
-    def __init__(self, sink: RowSink, snapshot_labels: dict):
-        self.rows = {k: [] for k in LOG_COLUMNS}
+    def __init__(self, sink: RowSink, snapshot_labels, columns=LOG_COLUMNS):
+        self.columns = tuple(columns)
+        self.rows = {k: [] for k in self.columns}
         self.snapshots = {}
         self.labels = snapshot_labels  # step index -> label
         self.sink = sink
 
     def __call__(self, st: ShearStep):
         r = st.row()
-        for k in LOG_COLUMNS:
-            self.rows[k].append(r[k])
+        for k in self.columns:
+            self.rows[k].append(r.get(k, _MISSING.get(k, np.nan)))
+        r = {k: self.rows[k][-1] for k in self.columns}
         label = self.labels.get(st.index)
         if label is not None:
             self.snapshots[label] = st.packing
@@ -161,8 +166,9 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
             st_obj.append_log(run, {}, snapshots={"initial": packing})
 
     t0 = time.perf_counter()
-    sink = RowSink(st_obj, run, pr.flush_seconds, stored, compare=[c for c in LOG_COLUMNS if c != "wall_time"])
-    rec = Recorder(sink, labels)
+    columns = LOG_COLUMNS + tuple(ctrl.columns)
+    sink = RowSink(st_obj, run, pr.flush_seconds, stored, compare=[c for c in columns if c != "wall_time"])
+    rec = Recorder(sink, labels, columns)
     obs_list = [rec] + list(observers or ())
     bar = None
     if progress:
@@ -200,6 +206,8 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
             for o in obs_list:
                 o(st)
             prev = st
+        rec.snapshots["final"] = prev.packing
+        sink.snapshots["final"] = prev.packing
         sink.flush()
     finally:
         session.close()

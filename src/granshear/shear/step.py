@@ -35,7 +35,8 @@ class ShearStep:
     z / z_nonrattler / n_rattlers: contact numbers (`granshear.contacts.coordination`);
     iterations, mean_force, max_force: of the minimisation; wall_time: seconds for the step;
     flips: lattice flips of the tilt so far; halted: the minimisation stopped early because
-    E/N fell below the unjammed threshold (cyclic annealing, decompression).
+    E/N fell below the unjammed threshold (cyclic annealing, decompression); extra: columns of
+    the step controller (adaptive steps: fine_index, trials, trial_iterations, event).
     """
 
     index: int
@@ -53,9 +54,10 @@ class ShearStep:
     flips: int
     halted: bool
     packing: Packing = field(repr=False)
+    extra: dict = field(default_factory=dict, repr=False)  # columns a step controller adds
 
     def row(self) -> dict:
-        return {"step": self.index, "strain": self.strain, "stress": self.stress, "pressure": self.pressure,
+        return {**self.extra, "step": self.index, "strain": self.strain, "stress": self.stress, "pressure": self.pressure,
                 "energy": self.energy, "z": self.z, "z_nonrattler": self.z_nonrattler,
                 "n_rattlers": self.n_rattlers, "iterations": self.iterations, "mean_force": self.mean_force,
                 "max_force": self.max_force, "wall_time": self.wall_time, "flips": self.flips,
