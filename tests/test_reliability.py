@@ -232,6 +232,23 @@ def test_second_writer_gets_a_clear_error_at_once(tmp_path):
     assert sorted(st.packings()) == ["a", "b"]
 
 
+def test_open_run_keeps_the_lock_until_finished_or_closed(tmp_path):
+    """This process writes run 'r': another process's write is refused until the run is
+    finished (or the store closed); then it goes through."""
+    path = tmp_path / "s.h5"
+    st = Store(path)
+    st.create_run("r", "test", {})
+    one = [sys.executable, "-c", _WRITER.replace("range(15)", "range(1)"), str(path), "w"]
+    r = subprocess.run(one, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "StoreLockedError" in r.stderr and f"process {os.getpid()}" in r.stderr
+    st.finish_run("r", {})
+    assert subprocess.run(one, timeout=60).returncode == 0
+    st.create_run("r2", "test", {})
+    st.close()  # gives the lock up with the run left open (resumable by anyone)
+    assert subprocess.run(one[:-1] + ["v"], timeout=60).returncode == 0
+    assert sorted(st.packings()) == ["v0", "w0"] and not Path(str(path) + ".lock").exists()
+
+
 def test_interleaved_writers_lose_no_committed_update(tmp_path):
     """Two processes storing packings into one store at the same time: short transactions
     wait for each other under the lock; all 30 updates are there, no temporary file is left."""
