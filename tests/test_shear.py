@@ -394,6 +394,12 @@ def test_cli_shear_cycle_decompress(tmp_path, capsys):
     assert st.run_attrs("dj")["result"]["phi_j"] > 0.8
     out = capsys.readouterr().out
     assert "phi_j" in out
+    args = ap.parse_args(["shear", "--input", f"{path}:start", "--max-strain", "2e-3", "--step", "1e-4",
+                          "--max-step", "5e-4", "--out", str(path), "--name", "ad", "--quiet"])
+    args.func(args)
+    lg = st.read_log("ad")
+    assert lg["strain"][-1] == pytest.approx(2e-3) and len(lg["strain"]) < 21 and "fine_index" in lg
+    assert st.run_attrs("ad")["params"]["controller"]["max_step"] == 5e-4
 
 
 def test_stored_run_refuses_another_kind(tmp_path):

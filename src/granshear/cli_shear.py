@@ -61,6 +61,9 @@ def _common(p: argparse.ArgumentParser, default_name: str):
 
 def _path_args(p):
     p.add_argument("--step", type=float, default=1e-4, help="strain increment (paper: 1e-4)")
+    p.add_argument("--max-step", type=float, default=None,
+                   help="adaptive steps: grow up to this strain increment on elastic stretches and bisect down to "
+                        "--step onto every plastic event (default: fixed steps of --step; docs/shear.md)")
     p.add_argument("--snapshots", type=float, nargs="*", default=(), help="strains at which to keep the packing")
     p.add_argument("--snapshot-every", type=int, default=None, help="keep the packing every n steps")
     p.add_argument("--flush-every", type=int, default=50, help="steps between store writes/checkpoints")
@@ -84,7 +87,7 @@ def cmd_shear(args):
     res = aqs(p, args.max_strain, args.step, k_v=args.kv, pair=args.pair, store=st, run=args.name,
               snapshot_strains=args.snapshots, snapshot_every=args.snapshot_every, resume=not args.no_resume,
               overwrite=args.overwrite, progress=not args.quiet, flush_every=args.flush_every,
-              relax_initial=args.relax_initial, **_fire(args))
+              relax_initial=args.relax_initial, max_step=args.max_step, **_fire(args))
     _report(res, args.out, args.name)
 
 
@@ -99,7 +102,7 @@ def cmd_cycle(args):
                 pair=args.pair, store=st, run=args.name, snapshot_strains=args.snapshots,
                 snapshot_every=args.snapshot_every, resume=not args.no_resume, overwrite=args.overwrite,
                 progress=not args.quiet, flush_every=args.flush_every, relax_initial=args.relax_initial,
-                **_fire(args))
+                max_step=args.max_step, **_fire(args))
     _report(res, args.out, args.name)
 
 
