@@ -436,6 +436,16 @@ def test_pipeline_refuses_reused_stages_made_otherwise(tmp_path):
     assert sample_task(SAMPLE, path)["pressure"] == a["pressure"]  # the corrected call reuses every stage
 
 
+def test_prepare_task_refuses_a_preparation_made_otherwise(tmp_path):
+    from granshear.pipeline import prepare_task
+
+    task = dict(key="p", n=32, d=3, phi_g=0.45, sweeps=100, seed=1)
+    a = prepare_task(task, tmp_path / "p.h5")
+    assert prepare_task(task, tmp_path / "p.h5")["compressibility"] == a["compressibility"]
+    with pytest.raises(ValueError, match=r"differ: \['seed'\]"):
+        prepare_task(dict(task, seed=2), tmp_path / "p.h5")
+
+
 def test_ensemble_refuses_a_stored_sample_of_another_task(tmp_path):
     from granshear.ensemble import quench_task, run_ensemble
 
