@@ -41,22 +41,25 @@ class NewtonParams(FireParams):
     Newton takes over (`granshear.newton.newton_minimize`); newton_maxiter: Newton iterations
     before falling back to FIRE; newton_lam0: first Levenberg-Marquardt shift (x k_v) tried when
     the Hessian block is not positive definite; newton_max_move: largest displacement of one
-    particle per Newton step (in mean diameters); newton_skin: Verlet skin of the contact model.
+    particle per Newton step (in mean diameters); newton_skin: Verlet skin of the contact model;
+    newton_close: a predictor + Newton that stops below this mean force hands its state to FIRE
+    (above it, FIRE restarts from the start state).
     The result is accepted only when LAMMPS' own forces meet the paper's rule (mean residual
     force per particle < tol); otherwise FIRE finishes (and says so in the message).
     """
 
     newton_switch: float = 1e-6
-    newton_maxiter: int = 12
+    newton_maxiter: int = 30
     newton_lam0: float = 1e-8
     newton_max_move: float = 0.05
     newton_skin: float = 0.1
+    newton_close: float = 1e-9
 
     def validate(self):
         super().validate()
         if self.min_style != "fire":
             raise ValueError(f"min_style of the newton hybrid's FIRE phases must be 'fire', got {self.min_style!r}")
-        for name in ("newton_switch", "newton_lam0", "newton_max_move", "newton_skin"):
+        for name in ("newton_switch", "newton_lam0", "newton_max_move", "newton_skin", "newton_close"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
@@ -136,63 +139,156 @@ def _cell(session: LammpsSession) -> np.ndarray:
     return np.array([[L[0], 0.0, 0.0], [t[0], L[1], 0.0], [t[1], t[2], L[2]]])
 
 
+def _frac(x, cell):
+    return np.linalg.solve(cell.T, x.T).T
+
+
+def _predictor_bonds(session: LammpsSession, x, cell):
+    """The non-rattler network of the last minimum `relax_newton` left in ``session``, if the
+    session's state is an affine image of it (only the box changed since: fractional
+    positions of the network's particles equal to 1e-6 in length -- a tenth of the overlaps near
+    jamming; rattlers may have moved), else None. It is only the start of Newton on the true
+    model, which LAMMPS then certifies."""
+    last = getattr(session, "_newton_last", None)
+    if last is None or last["frac"].shape != x.shape or not len(last["pairs"]):
+        return None
+    idx = np.unique(last["pairs"])
+    ds = _frac(x[idx], cell) - last["frac"][idx]
+    ds -= np.round(ds)
+    return last["pairs"] if float(np.max(np.abs(ds @ cell))) < 1e-6 else None
+
+
+def _remember(session: LammpsSession, model, cell):
+    """Store the non-rattler network of the session's (minimised) state for the next predictor."""
+    from . import newton as nw
+
+    x = session.positions()
+    _, _, c = model.evaluate(x)
+    session._newton_last = dict(frac=_frac(x, cell), pairs=nw.network(c, session.d))
+
+
 def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_particle: float = -1.0,
                  _newton=None) -> MinimizeResult:
-    """The newton hybrid: (1) LAMMPS FIRE to a mean force ``newton_switch`` (a halted, unjammed
-    state returns as FIRE left it); (2) Newton on the contact model (`granshear.newton`) to
-    tol/2, centre of mass kept (FIRE conserves it); (3) the state is accepted only if LAMMPS'
-    own forces meet the paper's rule, mean residual force < tol. If the Newton phase fails
-    (no rigid cluster, no positive-definite shift, no descent step, an exception) the state
-    of (1) is restored, and if LAMMPS does not certify, FIRE finishes from the Newton state;
-    either way the message says so, and FIRE's failure raises `NotConvergedError`.
-    Iterations and evaluations count FIRE's plus Newton's (each Newton energy/force
-    evaluation = 1, plus LAMMPS' certifying evaluation)."""
+    """The newton hybrid. (0) Predictor: if the session's state is an affine image of the last
+    minimum this function left (an AQS or volume step since), Newton on that minimum's
+    non-rattler network as fixed bonds (`granshear.newton.BondModel`, smooth: the
+    linear-response prediction H u = -Xi d eps iterated), then Newton on the true contact model
+    (`granshear.newton.newton_minimize`) to tol/2; accepted only if LAMMPS' own forces meet the
+    paper's rule (mean residual force per particle < tol). Otherwise, from the start state:
+    (1) LAMMPS FIRE to a mean force ``newton_switch`` (a halted, unjammed state returns as FIRE
+    left it); (2) Newton on the contact model to tol/2; (3) LAMMPS certifies, or FIRE finishes
+    from the Newton state (from (1) after an exception). The centre of mass is kept (FIRE
+    conserves it). Every fallback is named in the message; FIRE's failure raises
+    `NotConvergedError`. Iterations and evaluations count FIRE's plus Newton's (each Newton
+    energy/force evaluation = 1, plus LAMMPS' certifying evaluations)."""
     from . import newton as nw
 
     run_newton = _newton or nw.newton_minimize
     t0 = time.perf_counter()
     p = params.validate()
-    r1 = session.minimize(p.fire(tol=max(p.newton_switch, p.tol)), halt_energy_per_particle=halt_energy_per_particle,
-                          raise_on_failure=False)
-    if r1.status == "halted_low_energy" or (r1.converged and r1.mean_force < p.tol):
-        return r1
-    x1 = session.positions()
-    note = ""
-    out = None
-    if r1.converged and p.newton_maxiter > 0:
-        try:
-            model = nw.ContactModel(session.diameters, _cell(session), k_v=session.k_v, skin=p.newton_skin)
-            out = run_newton(model, x1, ftol=0.5 * p.tol, max_iter=p.newton_maxiter, max_move=p.newton_max_move,
-                             lam0=p.newton_lam0)
-        except Exception as exc:  # the model must never take the run down: FIRE finishes
-            note = f"newton phase raised {type(exc).__name__}: {exc}"
-    elif not r1.converged:
-        note = f"first FIRE phase stopped on '{r1.stop_reason}' at mean force {r1.mean_force:.2e}"
-    n_ev = 0 if out is None else out.evaluations
-    n_it = 0 if out is None else out.iterations
-    if out is not None and out.converged:
-        x = out.x + (x1.mean(0) - out.x.mean(0))
-        session.set_positions(x)
+    cell = _cell(session)
+    x0 = session.positions()
+    com = x0.mean(0)
+    ev = it = 0
+    notes = []
+
+    def model():
+        return nw.ContactModel(session.diameters, cell, k_v=session.k_v, skin=p.newton_skin)
+
+    def certify(out, how):
+        nonlocal ev
+        session.set_positions(out.x + (com - out.x.mean(0)))
         obs = session.observables()
-        n_ev += 1
+        ev += 1
         if obs["mean_force"] < p.tol:
             return MinimizeResult(
                 converged=True, status="converged",
-                message=(f"converged: mean residual force {obs['mean_force']:.3e} (tol {p.tol:.1e}, LAMMPS) after "
-                         f"{r1.iterations} FIRE iterations to {p.newton_switch:.0e} and {n_it} Newton iterations "
-                         f"({out.factorizations} factorisations, max shift {out.lam_max:.1e})"),
-                iterations=r1.iterations + n_it, evaluations=r1.evaluations + n_ev, restarts=r1.restarts,
-                mean_force=obs["mean_force"], max_force=obs["max_force"],
+                message=(f"converged: mean residual force {obs['mean_force']:.3e} (tol {p.tol:.1e}, LAMMPS) {how}, "
+                         f"{out.iterations} Newton iterations ({out.factorizations} factorisations, "
+                         f"max shift {out.lam_max:.1e})" + (f" [{'; '.join(notes)}]" if notes else "")),
+                iterations=it, evaluations=ev, restarts=0, mean_force=obs["mean_force"], max_force=obs["max_force"],
                 energy_per_particle=obs["energy_per_particle"], tol=p.tol, stop_reason="newton",
                 wall_time=time.perf_counter() - t0)
-        note = (f"newton converged in its model (mean force {out.mean_force:.2e}) but LAMMPS measured "
-                f"{obs['mean_force']:.2e} >= tol; FIRE finishes from the Newton state")
-    elif out is not None:
-        note = f"newton phase failed after {n_it} iterations ({out.reason}); FIRE state restored"
-        session.set_positions(x1)
+        notes.append(f"newton converged in its model (mean force {out.mean_force:.2e}) but LAMMPS measured "
+                     f"{obs['mean_force']:.2e} >= tol")
+        return None
+
+    def newton(m, x):
+        nonlocal ev, it
+        out = run_newton(m, x, ftol=0.5 * p.tol, max_iter=p.newton_maxiter, max_move=p.newton_max_move,
+                         lam0=p.newton_lam0)
+        ev += out.evaluations
+        it += out.iterations
+        return out
+
+    # (0) predictor from the last minimum's network
+    bonds = _predictor_bonds(session, x0, cell) if p.newton_maxiter > 0 else None
+    if bonds is not None and len(bonds):
+        try:
+            ob = newton(nw.BondModel(session.diameters, cell, bonds, k_v=session.k_v), x0)
+            m = model()
+            out = newton(m, ob.x)
+            if out.converged:
+                r = certify(out, f"from the linear-response predictor ({ob.iterations} bonded Newton iterations)")
+                if r is not None:
+                    _remember(session, m, cell)
+                    return r
+            else:
+                notes.append(f"predictor + newton stopped at mean force {out.mean_force:.1e} ({out.reason})")
+            if out.mean_force < p.newton_close:
+                # NOTE: measured (N = 256, P0 = 1e-2): Newton stalls at mean force ~5e-11 where a
+                # contact of the minimum has ~zero overlap (the network flips as it opens); the
+                # state already is the minimum to ~1e-10 in position, so FIRE finishes from it.
+                session.set_positions(out.x + (com - out.x.mean(0)))
+                r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
+                return _combined(r2, it, ev, t0, notes, "FIRE finishes from the Newton state", session, model(),
+                                 cell)
+        except Exception as exc:  # the model must never take the run down
+            notes.append(f"predictor raised {type(exc).__name__}: {exc}")
+        # NOTE: far from converged (a plastic event or unjamming): the paper's FIRE from the start
+        # state, so that FIRE chooses the new basin exactly as it would have.
+        session.set_positions(x0)
+    # (1) FIRE to newton_switch
+    r1 = session.minimize(p.fire(tol=max(p.newton_switch, p.tol)), halt_energy_per_particle=halt_energy_per_particle,
+                          raise_on_failure=False)
+    ev += r1.evaluations
+    it += r1.iterations
+    if r1.status == "halted_low_energy" or (r1.converged and r1.mean_force < p.tol):
+        r1.iterations, r1.evaluations, r1.wall_time = it, ev, time.perf_counter() - t0
+        if notes:
+            r1.message = f"{'; '.join(notes)}; FIRE: {r1.message}"
+        if r1.converged and r1.status == "converged":
+            _remember(session, model(), cell)
+        return r1
+    x1 = session.positions()
+    if r1.converged and p.newton_maxiter > 0:
+        try:
+            m = model()
+            out = newton(m, x1)
+            if out.converged:
+                r = certify(out, f"after {r1.iterations} FIRE iterations to {p.newton_switch:.0e}")
+                if r is not None:
+                    _remember(session, m, cell)
+                    return r
+            else:
+                # NOTE: Newton never goes uphill, so its state is in the basin FIRE was in and
+                # closer to the minimum: FIRE finishes from it.
+                notes.append(f"newton phase stopped after {out.iterations} iterations ({out.reason})")
+                session.set_positions(out.x + (com - out.x.mean(0)))
+        except Exception as exc:  # the model must never take the run down: FIRE finishes
+            notes.append(f"newton phase raised {type(exc).__name__}: {exc}")
+            session.set_positions(x1)
+    elif not r1.converged:
+        notes.append(f"first FIRE phase stopped on '{r1.stop_reason}' at mean force {r1.mean_force:.2e}")
     r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
-    r2.iterations += r1.iterations + n_it
-    r2.evaluations += r1.evaluations + n_ev
+    return _combined(r2, it, ev, t0, notes, "fell back to FIRE", session, model(), cell)
+
+
+def _combined(r2, it, ev, t0, notes, how, session, model, cell):
+    r2.iterations += it
+    r2.evaluations += ev
     r2.wall_time = time.perf_counter() - t0
-    r2.message = f"{note}; fell back to FIRE: {r2.message}"
+    r2.message = f"{'; '.join(notes)}; {how}: {r2.message}"
+    if r2.status == "converged":
+        _remember(session, model, cell)
     return r2

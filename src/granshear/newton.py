@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from .contacts import Contacts, rattlers
 
-__all__ = ["ContactModel", "NewtonOutcome", "newton_minimize", "factor_pd"]
+__all__ = ["ContactModel", "BondModel", "network", "NewtonOutcome", "newton_minimize", "factor_pd"]
 
 
 class ContactModel:
@@ -89,11 +89,12 @@ class ContactModel:
             F[:, a] = np.bincount(i, f[:, a], self.n) - np.bincount(j, f[:, a], self.n)
         return U, F, Contacts(pairs=np.stack([i, j], 1), vectors=r, distances=dist, dij=dij, n=self.n)
 
-    def hessian(self, c: Contacts) -> sp.csr_matrix:
-        """Full (N d) x (N d) Hessian of the overlapping contacts ``c`` (CSR)."""
+    def hessian(self, c: Contacts, gauss_newton: bool = False) -> sp.csr_matrix:
+        """Full (N d) x (N d) Hessian of the overlapping contacts ``c`` (CSR); ``gauss_newton``:
+        without the tangential V'/r terms (positive semi-definite: sum (k_v/D^2) n n^T)."""
         d, n = self.d, self.n
         r, D = c.distances, c.dij
-        V1 = -(self.k_v / D) * (1.0 - r / D)
+        V1 = np.zeros_like(r) if gauss_newton else -(self.k_v / D) * (1.0 - r / D)
         V2 = self.k_v / D**2
         nv = c.vectors / r[:, None]
         nn = np.einsum("ca,cb->cab", nv, nv)
@@ -107,6 +108,42 @@ class ContactModel:
             vals.append((s * K).ravel())
         return sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                              shape=(n * d, n * d)).tocsr()
+
+
+class BondModel(ContactModel):
+    """The contact law on a FIXED list of bonds (pairs), in tension too (no cut at r = D): the
+    smooth model whose minimum is the linear-response prediction of the network of the last
+    minimum (the predictor of an AQS or volume step). Bond vectors are minimum images in the
+    current cell (bonds are shorter than half the cell)."""
+
+    def __init__(self, diameters, cell, pairs, k_v: float = 1e3):
+        super().__init__(diameters, cell, k_v=k_v)
+        self.i, self.j = np.asarray(pairs[:, 0], int), np.asarray(pairs[:, 1], int)
+        self.dij = 0.5 * (self.dia[self.i] + self.dia[self.j])
+        self._inv = np.linalg.inv(self.cell)
+
+    def evaluate(self, x, hessian_rows=None):
+        x = np.asarray(x, float)
+        self.evaluations += 1
+        r = x[self.i] - x[self.j]
+        s = r @ self._inv
+        r = r - np.round(s) @ self.cell
+        dist = np.sqrt(np.einsum("ca,ca->c", r, r))
+        h = 1.0 - dist / self.dij
+        U = 0.5 * self.k_v * float(np.sum(h * h))
+        f = ((self.k_v / self.dij) * h / dist)[:, None] * r
+        F = np.zeros((self.n, self.d))
+        for a in range(self.d):
+            F[:, a] = np.bincount(self.i, f[:, a], self.n) - np.bincount(self.j, f[:, a], self.n)
+        return U, F, Contacts(pairs=np.stack([self.i, self.j], 1), vectors=r, distances=dist, dij=self.dij,
+                              n=self.n)
+
+
+def network(c: Contacts, d: int) -> np.ndarray:
+    """The non-rattler contacts (pairs) of ``c``: the bonds of the next step's `BondModel`."""
+    rat = rattlers(c, d)
+    keep = ~rat[c.pairs[:, 0]] & ~rat[c.pairs[:, 1]] if len(c.pairs) else np.zeros(0, bool)
+    return c.pairs[keep].copy()
 
 
 def factor_pd(A: sp.spmatrix):
@@ -176,72 +213,159 @@ def _line_search(model, x, p, U0, F0, max_move, max_evals=16, c1=1e-4, c2=0.1):
     return best
 
 
-def _shifted_factor(H, k_v, lam0):
-    """(LDL^T of H + lam 1, lam, factorisations) with the smallest lam in {0, lam0 k_v,
-    10 lam0 k_v, ...} <= k_v that makes it positive definite; (None, lam, nf) if none does."""
+def _shifted_factor(H, k_v, lam0, lam_safe=None):
+    """(LDL^T of H + lam 1, lam, factorisations) with lam = 0 if H is positive definite, else the
+    first of lam_safe * 1e-3, lam_safe that is (``lam_safe``: a bound on the negative part of H,
+    e.g. `_negative_bound`; default the ladder lam0 k_v, 10 lam0 k_v, ..., k_v); (None, lam, nf)
+    if none is."""
     I = sp.identity(H.shape[0], format="csc")
-    lam, nf = 0.0, 0
-    while lam <= k_v:
+    ladder = [0.0]
+    if lam_safe is not None and lam_safe > 0:
+        ladder += [1e-3 * lam_safe, 2.0 * lam_safe]
+    else:
+        lam = lam0 * k_v
+        while lam <= k_v:
+            ladder.append(lam)
+            lam *= 10.0
+    nf = 0
+    for lam in ladder:
         lu = factor_pd(H + lam * I) if lam > 0 else factor_pd(H)
         nf += 1
         if lu is not None:
             return lu, lam, nf
-        lam = lam0 * k_v if lam == 0 else 10.0 * lam
-    return None, lam, nf
+    return None, ladder[-1], nf
+
+
+def _negative_bound(model: ContactModel, c: Contacts, gn: np.ndarray) -> float:
+    """An upper bound of |lowest eigenvalue| of the negative part of the Hessian: the tangential
+    terms (V'/r)(1 - n n^T), V' < 0, of the exact (not Gauss-Newton) contacts, Gershgorin over
+    particles (each contact enters two diagonal and two off-diagonal blocks)."""
+    w = np.where(gn, 0.0, (model.k_v / c.dij) * (1.0 - c.distances / c.dij) / c.distances)
+    per = np.bincount(c.pairs[:, 0], w, c.n) + np.bincount(c.pairs[:, 1], w, c.n) if len(w) else np.zeros(1)
+    return float(2.0 * per.max())
+
+
+def _reduced_hessian(model: ContactModel, c: Contacts, gn: np.ndarray, pos: np.ndarray, m: int):
+    """(m x m) CSC Hessian on the free degrees of freedom (pos: particle -> reduced particle
+    index, -1 = pinned): exact blocks, Gauss-Newton blocks (V'/r term dropped) where ``gn``."""
+    d = model.d
+    r, D = c.distances, c.dij
+    V1 = np.where(gn, 0.0, -(model.k_v / D) * (1.0 - r / D))
+    nv = c.vectors / r[:, None]
+    nn = np.einsum("ca,cb->cab", nv, nv)
+    K = ((model.k_v / D**2)[:, None, None] * nn + (V1 / r)[:, None, None] * (np.eye(d)[None] - nn)).reshape(-1, d * d)
+    a, b = (q.ravel() for q in np.meshgrid(np.arange(d), np.arange(d), indexing="ij"))
+    pi, pj = pos[c.pairs[:, 0]], pos[c.pairs[:, 1]]
+    rows, cols, vals = [], [], []
+    for p, q, sgn in ((pi, pi, 1.0), (pj, pj, 1.0), (pi, pj, -1.0), (pj, pi, -1.0)):
+        k = (p >= 0) & (q >= 0)
+        rows.append((p[k, None] * d + a[None]).ravel())
+        cols.append((q[k, None] * d + b[None]).ravel())
+        vals.append((sgn * K[k]).ravel())
+    return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m * d, m * d))
+
+
+def _pcg(H, b, prec, rtol: float, maxit: int):
+    """Preconditioned CG for H x = b from 0: (x, status, iterations), status "ok", "maxit" or
+    "negative curvature" (x is then the last iterate before it: still a descent direction)."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = prec(r)
+    p = z.copy()
+    rz = r @ z
+    bn = np.linalg.norm(b)
+    for k in range(maxit):
+        Hp = H @ p
+        pHp = p @ Hp
+        if not pHp > 0:
+            return x, "negative curvature", k
+        al = rz / pHp
+        x += al * p
+        r -= al * Hp
+        if np.linalg.norm(r) <= rtol * bn:
+            return x, "ok", k + 1
+        z = prec(r)
+        rz_new = r @ z
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    return x, "maxit", maxit
 
 
 def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, max_move: float = 0.05,
-                    lam0: float = 1e-8) -> NewtonOutcome:
+                    lam0: float = 1e-8, cg_rtol: float = 1e-8, cg_maxit: int = 15) -> NewtonOutcome:
     """Newton from ``x0`` until the mean residual force per particle (model, all particles)
-    < ``ftol``. Each iteration takes a step on the non-rattlers (one anchor pinned: the d
-    translations eliminated) and then one on the rattlers that touch anything (non-rattlers held),
-    each from (H + lam 1) p = F with the smallest lam in {0, lam0 k_v, 10 lam0 k_v, ...} that
-    makes that block of the Hessian positive definite (LDL^T inertia), each with a Wolfe line
-    search on the true energy (which crosses contact changes), at most ``max_move`` per particle.
-    Never goes uphill; stops with converged=False when no group can make a descent step."""
+    < ``ftol``, on all particles but one pinned non-rattler anchor (the d translations
+    eliminated, not tethered): the direction solves H p = F with H = the exact Hessian of the
+    contacts between non-rattlers + the Gauss-Newton terms (k_v/D^2) n n^T of contacts that
+    involve a rattler (< d + 1 contacts, iteratively) + lam0 k_v on the rattlers' degrees of
+    freedom; by CG preconditioned with the last factorisation (``cg_rtol``, ``cg_maxit``), else
+    by a fresh LDL^T of H + lam 1 with the smallest lam in {0, lam0 k_v, 10 lam0 k_v, ...} that is
+    positive definite (inertia; CG's negative curvature also forces this). The step length comes
+    from a Wolfe line search on the true energy (which crosses contact changes), at most
+    ``max_move`` per particle. Never goes uphill; stops with converged=False when no descent
+    step is found.
+    NOTE (measured near jamming, N = 256, P0 = 1e-2): rattlers touching the network under
+    compression are unstable tangentially (V'/r < 0, |V'/r| ~ 1e-3), so the exact Hessian of all
+    touching particles needs lam ~ 1e-4..1e-3 and stalls; stepping rattlers and network in turn
+    limit-cycles (the network moves into the room a rattler just left). Gauss-Newton on the
+    rattler contacts is positive semi-definite, moves rattlers and network together, and a
+    rattler can always reach zero energy (a zero-residual problem). A factorisation costs
+    ~2000 FIRE iterations at N = 1000 here; CG with the lagged one costs a few matrix products."""
     x = np.array(x0, float)
     d, n = model.d, model.n
     ev0 = model.evaluations
     U, F, c = model.evaluate(x)
     nfac, lam_max = 0, 0.0
     reason = f"max_iter {max_iter} reached"
+    anchor, lu, lam, n_bad = -1, None, 0.0, 0
     for it in range(max_iter):
         fm = _mean_force(F)
         if fm < ftol:
             return NewtonOutcome(x, True, it, model.evaluations - ev0, nfac, "converged", fm, lam_max)
         rat = rattlers(c, d)
-        nr = np.flatnonzero(~rat)
-        if nr.size < d + 2:
+        if (~rat).sum() < d + 2:
             return NewtonOutcome(x, False, it, model.evaluations - ev0, nfac, "no rigid cluster (unjammed)", fm,
                                  lam_max)
-        moved = False
-        for name in ("non-rattlers", "rattlers"):
-            if name == "non-rattlers":
-                grp = nr[1:]                                            # pin the anchor nr[0]
+        if anchor < 0 or rat[anchor]:
+            cnt = np.where(rat, -1, c.counts())
+            anchor, lu = int(np.argmax(cnt)), None
+            free = np.setdiff1d(np.arange(n), [anchor])
+            pos = -np.ones(n, int)
+            pos[free] = np.arange(n - 1)
+        gn = rat[c.pairs[:, 0]] | rat[c.pairs[:, 1]]
+        H = _reduced_hessian(model, c, gn, pos, n - 1)
+        H = H + sp.diags(np.repeat(np.where(rat[free], lam0 * model.k_v, 0.0), d), format="csc")
+        b = F[free].ravel()
+        ls = None
+        # NOTE: inexact Newton (Eisenstat-Walker-like): loose CG while far (contacts still
+        # changing, steps limited by the line search), tight near the end; a fresh factorisation
+        # only when CG meets negative curvature at once, fails twice, or the line search fails.
+        rtol = cg_rtol if fm < 1e3 * ftol else 1e-3
+        for fresh in ((False, True) if lu is not None else (True,)):
+            if fresh:
+                lu, lam, nf = _shifted_factor(H, model.k_v, lam0, _negative_bound(model, c, gn))
+                nfac += nf
+                n_bad = 0
+                if lu is None:
+                    return NewtonOutcome(x, False, it + 1, model.evaluations - ev0, nfac,
+                                         "no positive-definite shift up to k_v", fm, lam_max)
+                lam_max = max(lam_max, lam)
+                sol = lu.solve(b)
             else:
-                rat = rattlers(c, d)
-                grp = np.flatnonzero(rat & (c.counts() > 0))
-            if grp.size == 0 or np.sum(np.linalg.norm(F[grp], axis=1)) < 0.05 * ftol * n:
-                continue
-            dof = (grp[:, None] * d + np.arange(d)[None]).ravel()
-            H = model.hessian(c)[dof][:, dof].tocsc()
-            lu, lam, nf = _shifted_factor(H, model.k_v, lam0)
-            nfac += nf
-            if lu is None:
-                reason = f"{name}: no positive-definite shift up to k_v"
-                continue
-            lam_max = max(lam_max, lam)
+                sol, status, _ = _pcg(H, b, lu.solve, rtol, cg_maxit)
+                n_bad = n_bad + 1 if status != "ok" else 0
+                if not np.any(sol) or n_bad >= 2:
+                    continue
             p = np.zeros_like(x)
-            p[grp] = lu.solve(F[grp].ravel()).reshape(-1, d)
+            p[free] = sol.reshape(-1, d)
             ls = _line_search(model, x, p, U, F, max_move)
-            if ls is None:
-                reason = f"{name}: no descent step along the Newton direction (lam {lam:.1e})"
-                continue
-            t, U, F, c = ls
-            x = x + t * p
-            moved = True
-        if not moved:
-            return NewtonOutcome(x, False, it + 1, model.evaluations - ev0, nfac, reason, _mean_force(F), lam_max)
+            if ls is not None:
+                break
+        if ls is None:
+            return NewtonOutcome(x, False, it + 1, model.evaluations - ev0, nfac,
+                                 f"no descent step along the Newton direction (lam {lam:.1e})", fm, lam_max)
+        t, U, F, c = ls
+        x = x + t * p
     fm = _mean_force(F)
     return NewtonOutcome(x, fm < ftol, max_iter, model.evaluations - ev0, nfac,
                          "converged" if fm < ftol else reason, fm, lam_max)
