@@ -136,6 +136,8 @@ _BAD = [
     ("k_v inf", lambda p: shear.aqs(p, 0.01, 1e-3, k_v=float("inf")), ValueError, "k_v"),
     ("pair", lambda p: shear.aqs(p, 0.01, 1e-3, pair="exact"), ValueError, "pair"),
     ("minimizer name", lambda p: shear.aqs(p, 0.01, 1e-3, minimizer="newton!"), ValueError, "minimizer must be one of"),
+    ("LammpsSession k_v inf", lambda p: __import__("granshear.lammps_runtime", fromlist=["x"]).LammpsSession(
+        p, k_v=float("inf")), ValueError, "k_v"),
     ("decompress flush_every 0", lambda p: shear.decompress_to_jamming(p, flush_every=0), ValueError, "flush_every"),
 ]
 

@@ -206,8 +206,9 @@ class LammpsSession:
 
     def __init__(self, packing: Packing, k_v: float = 1e3, pair: str = "types", log=None,
                  skin: float = 0.3, max_types: int = 512, templates=None, workdir=None):
-        if not (k_v > 0):
-            raise ValueError(f"k_v (contact stiffness) must be > 0, got {k_v!r}")
+        if isinstance(k_v, bool) or not (isinstance(k_v, (int, float, np.floating)) and math.isfinite(k_v)
+                                         and k_v > 0):
+            raise ValueError(f"k_v (contact stiffness) must be a finite number > 0, got {k_v!r}")
         if pair not in ("types", "lepton"):
             raise ValueError(f"pair must be 'types' or 'lepton', got {pair!r}")
         self.k_v, self.pair, self.d, self.n = float(k_v), pair, packing.d, packing.n
