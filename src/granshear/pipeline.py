@@ -21,7 +21,18 @@ __all__ = ["sample_task", "prepare_task", "SAMPLE_DEFAULTS", "PREP_KEYS"]
 SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
+    max_step=None,
 )
+# NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
+# `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
+# without it stores exactly the parameters it stored before and finished samples of older runs
+# are still reused.
+_OPTIONAL_NONE = ("max_step",)
+
+
+def _recorded(t: dict) -> dict:
+    """The task as recorded on the ``sample`` run (optional keys left out while None)."""
+    return {k: v for k, v in t.items() if not (k in _OPTIONAL_NONE and v is None)}
 #: the task keys that fix the swap-MC preparation (samples equal in these share one state)
 PREP_KEYS = ("n", "d", "phi_g", "sweeps", "seed", "swap_fraction", "swap_window")
 
@@ -62,13 +73,14 @@ def prepare_task(task: dict, path) -> dict:
     if st.has_run("sample"):  # a finished (or started) preparation: only with these parameters
         st.require_params("sample", {k: t[k] for k in PREP_KEYS}, kind="prepare")
     _check_swapmc(st, t)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if not _complete_swapmc(st, t):
         _equilibrate_into(st, t)
     a = st.run_attrs("swapmc")["result"]
     summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], n=t["n"], d=t["d"],
                    compressibility=a.get("compressibility"), n_tau=a.get("n_tau"),
-                   lasted_many_tau=a.get("lasted_many_tau"), wall_time=time.perf_counter() - t0)
+                   lasted_many_tau=a.get("lasted_many_tau"), wall_time=time.perf_counter() - t0,
+                   cpu_time=time.process_time() - c0)
     st.create_run("sample", "prepare", {k: t[k] for k in PREP_KEYS}, overwrite=st.has_run("sample"))
     st.finish_run("sample", summary)
     return summary
@@ -134,13 +146,13 @@ def sample_task(task: dict, path) -> dict:
     # NOTE: every reused stage is compared with the request (keys listed on a mismatch): the
     # sample's own record first, then each stage (stores killed before the record was written)
     if st.has_run("sample"):
-        a = st.require_params("sample", t, kind="sample", ignore=("prep",))
+        a = st.require_params("sample", _recorded(t), kind="sample", ignore=("prep",))
         if a.get("complete"):
             return dict(a["result"])
     _check_stages(st, t)
     if not st.has_run("sample"):  # (written once the stored stages are known to match)
-        st.create_run("sample", "sample", t)
-    t0 = time.perf_counter()
+        st.create_run("sample", "sample", _recorded(t))
+    t0, c0 = time.perf_counter(), time.process_time()
     summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], p0=t["p0"], n=t["n"], d=t["d"])
 
     # -- preparation
@@ -175,10 +187,15 @@ def sample_task(task: dict, path) -> dict:
     summary.update(phi_j=q["phi_j"], phi0=q["phi0"], pressure=q["pressure"], z_nonrattler=q["z_nonrattler"])
 
     # -- AQS shear (resumes by itself from the store)
+    adaptive = {} if t["max_step"] is None else dict(max_step=float(t["max_step"]))
     sh = aqs(p0_pack, t["max_strain"], t["step"], k_v=t["k_v"], tol=t["tol"], store=st, run="shear", resume=True,
-             snapshot_strains=tuple(t["snapshot_strains"]))
+             snapshot_strains=tuple(t["snapshot_strains"]), **adaptive)
     summary.update(stress_max=float(np.max(sh.stress)), n_steps=int(sh.n_steps))
+    # NOTE: cpu_time (this process, LAMMPS included: it runs in-process) beside wall_time, which
+    # on a shared machine measures the load as much as the work (both: this call only, not the
+    # part of a resumed sample done before)
     summary["wall_time"] = time.perf_counter() - t0
+    summary["cpu_time"] = time.process_time() - c0
     st.finish_run("sample", summary)
     return summary
 
