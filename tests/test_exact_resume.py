@@ -156,7 +156,7 @@ def test_a_resume_that_is_not_the_same_run_is_refused(tmp_path, start):
 def test_quickstart_killed_and_rerun_is_the_same_curve(tmp_path):
     """The issue's reproduction, smaller: the quickstart (N = 48 here) killed after its step-50
     checkpoint and rerun with the same --out gives the uninterrupted curve bit for bit."""
-    args = ["--set", "n=48", "--set", "sweeps=300", "--set", "max_strain=0.07", "--set", "step=1e-3"]
+    args = ["--preset", "one", "--set", "n=48", "--set", "sweeps=300", "--set", "max_strain=0.07", "--set", "step=1e-3"]
     script = ROOT / "workflows" / "quickstart.py"
     env = dict(os.environ, MPLBACKEND="Agg")
     a = subprocess.run([sys.executable, str(script), *args, "--out", str(tmp_path / "A")], capture_output=True,

@@ -181,8 +181,8 @@ def test_quickstart_ends_without_a_stress_drop(tmp_path, monkeypatch):
         import quickstart
     finally:
         sys.path.pop(0)
-    rc = quickstart.main(["--out", str(tmp_path / "qs"), "--set", "n=32", "--set", "sweeps=100", "--set",
-                          "max_strain=0.004", "--set", "step=2e-3", "--set", "dphi0=1e-3", "--set", "dphi_min=1e-5",
+    rc = quickstart.main(["--preset", "one", "--out", str(tmp_path / "qs"), "--set", "n=32", "--set", "sweeps=100",
+                          "--set", "max_strain=0.004", "--set", "step=2e-3", "--set", "dphi0=1e-3", "--set", "dphi_min=1e-5",
                           "--set", "dphi_p=1e-4", "--set", "phi_g=0.6"])
     assert rc == 0
     import json

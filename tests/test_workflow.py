@@ -87,3 +87,58 @@ def test_shared_preparation_is_the_same_chain(tmp_path):
     other = sample_task(dict(base, key="c", sweeps=100, prep=str(tmp_path / "p.h5")), tmp_path / "c.h5")
     assert "copied_from" not in Store(tmp_path / "c.h5", create=False).run_attrs("swapmc")
     assert other["compressibility"] != own["compressibility"]
+
+
+def test_sample_max_step_is_recorded_only_when_set(tmp_path):
+    """Adaptive AQS steps through the pipeline (task key max_step): a task without it records
+    exactly the parameters it recorded before (no max_step key), so finished samples of older
+    runs are reused; one with it records it, shears with adaptive steps, and a stored sample
+    requested with another max_step is refused, naming it."""
+    task = dict(key="s", n=24, d=3, phi_g=None, phi_start=0.62, max_strain=0.02, step=2e-3, dphi0=1e-3,
+                dphi_min=1e-5)
+    sample_task(task, tmp_path / "f.h5")
+    st = Store(tmp_path / "f.h5", create=False)
+    assert "max_step" not in st.run_attrs("sample")["params"]
+    assert "controller" not in st.run_attrs("shear")["params"]
+    a = sample_task(dict(task, step=1e-3, max_step=4e-3), tmp_path / "a.h5")
+    sa = Store(tmp_path / "a.h5", create=False)
+    assert sa.run_attrs("sample")["params"]["max_step"] == 4e-3
+    assert sa.run_attrs("shear")["params"]["controller"]["max_step"] == 4e-3
+    lg = sa.read_log("shear")
+    assert lg["strain"][-1] == pytest.approx(0.02) and a["n_steps"] == len(lg["strain"]) - 1
+    assert np.all(np.diff(lg["strain"]) <= 4e-3 + 1e-12)
+    for bad in (dict(task, step=1e-3), dict(task, step=1e-3, max_step=2e-3)):
+        with pytest.raises(ValueError, match="max_step"):
+            sample_task(bad, tmp_path / "a.h5")
+
+
+def test_quickstart_ensemble_tiny(tmp_path):
+    """The README's main job (quickstart, ensemble preset) at a tiny size: per-sample tau_alpha
+    coverage and cost, one GroupAnalysis per (phi_g, P0), the hardening verdict and the figure;
+    a re-run reuses every sample; a changed parameter under the same --out is refused."""
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "workflows"))
+    try:
+        import quickstart
+    finally:
+        sys.path.pop(0)
+    args = ["--serial", "--out", str(tmp_path / "qs"), "--set", "n=32", "--set", "phi_g=[0.5]", "--set",
+            "sweeps=[400]", "--set", "samples=2", "--set", "p0=[1e-2, 1.0]", "--set", "max_strain=0.01", "--set", "step=2e-3", "--set",
+            "dphi0=1e-3", "--set", "dphi_min=1e-5", "--set", "dphi_p=1e-3"]
+    assert quickstart.main(args) == 0
+    s = json.loads((tmp_path / "qs" / "summary.json").read_text())
+    assert len(s["samples"]) == 4 and {(g["p0"], g["phi_g"]) for g in s["groups"]} == {(1e-2, 0.5), (1.0, 0.5)}
+    assert all(r["cpu"] > 0 and r["n_tau"] >= 0 and r["sweeps"] == 400 for r in s["samples"])
+    assert len(s["verdict"]) == 2 and (tmp_path / "qs" / "quickstart.png").exists()
+    # the two P0 of one seed start from one swap-MC state
+    a = Store(tmp_path / "qs" / "samples" / "P0.01_phig0.5_s1.h5", create=False)
+    b = Store(tmp_path / "qs" / "samples" / "P1_phig0.5_s1.h5", create=False)
+    np.testing.assert_array_equal(a.read_packing("swapmc").positions, b.read_packing("swapmc").positions)
+    assert quickstart.main(args) == 0
+    assert all(r["reused"] for r in json.loads((tmp_path / "qs" / "summary.json").read_text())["samples"])
+    with pytest.raises(SystemExit, match="other parameters"):
+        quickstart.main(args + ["--set", "max_strain=0.02"])
+    assert quickstart.main(["--estimate-only"]) == 0 and quickstart.main(["--preset", "one", "--estimate-only"]) == 0
