@@ -126,10 +126,13 @@ class AdaptiveSteps(StepController):
       so a dissipative event shows here even when it cancels in sigma);
     - the jammed state changes: (E/N > e_jam) before and after differ.
 
-    An event in a trial of h > 1 rejects it (the runner restores the state before) and halves
-    h: the path bisects onto the event, which is finally crossed in one fine step, with the
-    states right before and after it recorded. After an event h = 1; after ``grow_after`` quiet
-    steps in a row h doubles, up to max_step/step. Extra log columns: ``fine_index`` (index into
+    An event in a trial of more than one fine step rejects it (the runner restores the state
+    before) and starts a bisection: the event lies in (i, bound], and each next trial halves
+    what is left of that interval, so it is finally crossed in one fine step with the states
+    right before and after it recorded (~log2(max_step/step) + 1 minimisations per event). If
+    the bound is reached without an event (the event was an artefact of the long step) the
+    bisection ends. After an event h = 1; after ``grow_after`` quiet steps in a row h doubles,
+    up to max_step/step. Extra log columns: ``fine_index`` (index into
     the fixed path), ``trials`` (minimisations spent on this row, rejected ones included),
     ``trial_iterations`` (their minimiser iterations), ``event`` (1 if the step was an event).
     """
@@ -154,7 +157,7 @@ class AdaptiveSteps(StepController):
         self.grow_after, self.stress_drop, self.work_rtol = int(grow_after), float(stress_drop), float(work_rtol)
         self.work_atol, self.e_jam = float(work_atol), float(e_jam)
         self.path = None
-        self.i, self.h, self.quiet, self.pending = 0, 1, 0, None
+        self.i, self.h, self.quiet, self.pending, self.bound = 0, 1, 0, None, None
         self.trials, self.trial_iterations = 0, 0
 
     def plan(self, waypoints):
@@ -171,7 +174,12 @@ class AdaptiveSteps(StepController):
         if self.i >= len(self.path) - 1:
             return None
         nxt_end = next(e for e in self.ends if e > self.i)
-        self.pending = min(self.i + self.h, nxt_end)
+        if self.bound is not None and self.bound > self.i:
+            # bisecting: an event lies in (i, bound]; halve what is left of that interval
+            self.pending = self.i + max(1, (self.bound - self.i) // 2)
+        else:
+            self.bound = None
+            self.pending = min(self.i + self.h, nxt_end)
         return float(self.path[self.pending])
 
     def _event(self, before, after) -> bool:
@@ -195,28 +203,30 @@ class AdaptiveSteps(StepController):
         s = self.pending - self.i
         event = self._event(before, after)
         if event and s > 1:
-            self.h, self.quiet = max(1, s // 2), 0
+            self.bound, self.h, self.quiet = self.pending, 1, 0
             return False
         after.extra = {"fine_index": int(self.pending), "trials": self.trials,
                        "trial_iterations": self.trial_iterations, "event": int(event)}
         self.trials, self.trial_iterations = 0, 0
         self.i = self.pending
         if event:
-            self.h, self.quiet = 1, 0
-        else:
+            self.bound, self.h, self.quiet = None, 1, 0
+        elif self.bound is None:
             self.quiet += 1
             if self.quiet >= self.grow_after:
                 self.h, self.quiet = min(2 * self.h, self.hmax), 0
         return True
 
     def state(self) -> dict:
-        return {"controller": self.name, "i": int(self.i), "h": int(self.h), "quiet": int(self.quiet)}
+        return {"controller": self.name, "i": int(self.i), "h": int(self.h), "quiet": int(self.quiet),
+                "bound": None if self.bound is None else int(self.bound)}
 
     def load_state(self, state: dict):
         if state.get("controller") != self.name:
             raise ValueError(f"the checkpoint holds the state of controller {state.get('controller')!r}, "
                              f"not {self.name!r}")
         self.i, self.h, self.quiet = int(state["i"]), int(state["h"]), int(state["quiet"])
+        self.bound = None if state.get("bound") is None else int(state["bound"])
 
     @property
     def expected_steps(self) -> Optional[int]:
