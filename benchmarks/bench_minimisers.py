@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from make_minimiser_packings import make  # noqa: E402
 
 from granshear.contacts import find_contacts, rattlers  # noqa: E402
-from granshear.lammps_runtime import LammpsSession  # noqa: E402
+from granshear.lammps_runtime import LammpsSession, NotConvergedError  # noqa: E402
 from granshear.minimizers import relax, resolve_minimizer  # noqa: E402
 from granshear.packing import Packing, random_packing  # noqa: E402
 
@@ -39,6 +39,7 @@ OUT = Path(__file__).resolve().parent / "results" / "bench_minimisers.json"
 METHODS = {
     "fire": dict(minimizer="fire"),
     "newton": dict(minimizer="newton"),
+    "fire tol 1e-12": dict(minimizer="fire", tol=1e-12),   # FIRE's own precision at the paper's tol
     "newton (switch 1e-8)": dict(minimizer="newton", newton_switch=1e-8),
 }
 
@@ -74,7 +75,11 @@ def compare(pa: Packing, pb: Packing, oa: dict, ob: dict):
                rattlers_fire=int(ra.sum()), rattlers_other=int(rb.sum()), dsigma_rel=float(dsig), dP_rel=float(dP),
                unjammed_fire=bool(oa["energy_per_particle"] < 1e-13),
                unjammed_other=bool(ob["energy_per_particle"] < 1e-13))
+    row["dsigma_over_P"] = float(abs(ob["shear_stress"] - oa["shear_stress"]) / max(abs(oa["pressure"]), 1e-300))
     row["same"] = bool(dxmax < 1e-8 and na == nb and dsig < 1e-9 and dP < 1e-9)
+    # NOTE: FIRE's own precision at tol = 1e-11 ("fire tol 1e-12" vs "fire") is ~1e-9 in P and
+    # ~1e-7 in sigma/|sigma| (sigma << P): "same_p" measures sigma on the scale of P instead
+    row["same_p"] = bool(dxmax < 1e-8 and na == nb and row["dsigma_over_P"] < 1e-8 and dP < 1e-8)
     row["same_loose"] = bool(dxmax < 1e-6 and na == nb and dsig < 1e-6 and dP < 1e-6)
     return row
 
@@ -93,7 +98,11 @@ def sec_aqs(args):
             for name, p in methods.items():
                 s.set_positions(x_aff)
                 t0 = time.perf_counter()
-                r = relax(s, p)
+                try:
+                    r = relax(s, p)
+                except NotConvergedError as exc:   # recorded, never silently accepted
+                    r = exc.result
+                    r.message = f"NOT CONVERGED: {exc}"
                 wall = time.perf_counter() - t0
                 res[name] = (s.packing(), s.observables(), r, wall)
             pa, oa, _, _ = res["fire"]
@@ -118,7 +127,14 @@ def sec_aqs(args):
         summ[name] = dict(evaluations_mean=float(ev.mean()), evaluations_median=float(np.median(ev)),
                           wall_mean=float(wl.mean()), steps=len(rr))
         if name != "fire":
+            jam = [not r["unjammed_fire"] for r in rr]
             summ[name].update(frac_same=float(np.mean([r["same"] for r in rr])),
+                              frac_same_p=float(np.mean([r["same_p"] for r in rr])),
+                              frac_same_p_jammed=float(np.mean([r["same_p"] for r, j in zip(rr, jam) if j]))
+                              if any(jam) else float("nan"),
+                              steps_jammed=int(np.sum(jam)),
+                              frac_same_network=float(np.mean([r["contacts_only_fire"] == r["contacts_only_other"] == 0
+                                                               for r in rr])),
                               frac_same_loose=float(np.mean([r["same_loose"] for r in rr])),
                               frac_newton_finished=float(np.mean([r["stop"] == "newton" for r in rr])),
                               dx_max_median=float(np.median([r["dx_max"] for r in rr])))
@@ -177,7 +193,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--step", type=float, default=1e-4)
-    ap.add_argument("--methods", nargs="*", default=["fire", "newton"])
+    ap.add_argument("--methods", nargs="*", default=["fire", "newton", "fire tol 1e-12"])
     a = ap.parse_args()
     if "fire" not in a.methods:
         a.methods = ["fire"] + a.methods

@@ -144,15 +144,15 @@ def _frac(x, cell):
 
 
 def _predictor_bonds(session: LammpsSession, x, cell):
-    """The non-rattler network of the last minimum `relax_newton` left in ``session``, if the
-    session's state is an affine image of it (only the box changed since: fractional
-    positions of the network's particles equal to 1e-6 in length -- a tenth of the overlaps near
-    jamming; rattlers may have moved), else None. It is only the start of Newton on the true
-    model, which LAMMPS then certifies."""
+    """The non-rattler network (pairs; empty if it was unjammed) of the last minimum
+    `relax_newton` left in ``session``, if the session's state is an affine image of it (only
+    the box changed since: positions of the network's particles -- of all particles if it was
+    unjammed -- equal to 1e-6 in length, a tenth of the overlaps near jamming; rattlers may have
+    moved), else None. It is only the start of Newton on the true model, which LAMMPS certifies."""
     last = getattr(session, "_newton_last", None)
-    if last is None or last["frac"].shape != x.shape or not len(last["pairs"]):
+    if last is None or last["frac"].shape != x.shape:
         return None
-    idx = np.unique(last["pairs"])
+    idx = np.unique(last["pairs"]) if len(last["pairs"]) else np.arange(x.shape[0])
     ds = _frac(x[idx], cell) - last["frac"][idx]
     ds -= np.round(ds)
     return last["pairs"] if float(np.max(np.abs(ds @ cell))) < 1e-6 else None
@@ -223,13 +223,17 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
 
     # (0) predictor from the last minimum's network
     bonds = _predictor_bonds(session, x0, cell) if p.newton_maxiter > 0 else None
-    if bonds is not None and len(bonds):
+    if bonds is not None:
         try:
-            ob = newton(nw.BondModel(session.diameters, cell, bonds, k_v=session.k_v), x0)
+            if len(bonds):
+                ob = newton(nw.BondModel(session.diameters, cell, bonds, k_v=session.k_v), x0)
+                how = f"from the linear-response predictor ({ob.iterations} bonded Newton iterations)"
+            else:   # the last minimum was unjammed: (Gauss-)Newton from the start state
+                ob, how = nw.NewtonOutcome(x0, True, 0, 0, 0, "", 0.0, 0.0), "from the start (last minimum unjammed)"
             m = model()
             out = newton(m, ob.x)
             if out.converged:
-                r = certify(out, f"from the linear-response predictor ({ob.iterations} bonded Newton iterations)")
+                r = certify(out, how)
                 if r is not None:
                     _remember(session, m, cell)
                     return r

@@ -292,7 +292,8 @@ def _pcg(H, b, prec, rtol: float, maxit: int):
 
 
 def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, max_move: float = 0.05,
-                    lam0: float = 1e-8, cg_rtol: float = 1e-8, cg_maxit: int = 15) -> NewtonOutcome:
+                    lam0: float = 1e-8, cg_rtol: float = 1e-8, cg_maxit: int = 15,
+                    unjammed_gn: bool = True) -> NewtonOutcome:
     """Newton from ``x0`` until the mean residual force per particle (model, all particles)
     < ``ftol``, on all particles but one pinned non-rattler anchor (the d translations
     eliminated, not tethered): the direction solves H p = F with H = the exact Hessian of the
@@ -303,7 +304,9 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
     positive definite (inertia; CG's negative curvature also forces this). The step length comes
     from a Wolfe line search on the true energy (which crosses contact changes), at most
     ``max_move`` per particle. Never goes uphill; stops with converged=False when no descent
-    step is found.
+    step is found. Without a rigid cluster (fewer than d + 2 non-rattlers: unjammed) every
+    particle is treated as a rattler (Gauss-Newton towards zero energy, nothing pinned) unless
+    ``unjammed_gn`` is False (then it stops, converged=False).
     NOTE (measured near jamming, N = 256, P0 = 1e-2): rattlers touching the network under
     compression are unstable tangentially (V'/r < 0, |V'/r| ~ 1e-3), so the exact Hessian of all
     touching particles needs lam ~ 1e-4..1e-3 and stalls; stepping rattlers and network in turn
@@ -324,16 +327,22 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
             return NewtonOutcome(x, True, it, model.evaluations - ev0, nfac, "converged", fm, lam_max)
         rat = rattlers(c, d)
         if (~rat).sum() < d + 2:
-            return NewtonOutcome(x, False, it, model.evaluations - ev0, nfac, "no rigid cluster (unjammed)", fm,
-                                 lam_max)
-        if anchor < 0 or rat[anchor]:
+            # no rigid cluster (unjammed): everyone is a rattler, Gauss-Newton to zero energy,
+            # nothing pinned (GN + lam0 k_v 1 is positive definite)
+            if not unjammed_gn:
+                return NewtonOutcome(x, False, it, model.evaluations - ev0, nfac, "no rigid cluster (unjammed)", fm,
+                                     lam_max)
+            rat = np.ones(n, bool)
+            if anchor != -2:
+                anchor, lu, free, pos = -2, None, np.arange(n), np.arange(n)
+        elif anchor < 0 or rat[anchor]:
             cnt = np.where(rat, -1, c.counts())
             anchor, lu = int(np.argmax(cnt)), None
             free = np.setdiff1d(np.arange(n), [anchor])
             pos = -np.ones(n, int)
             pos[free] = np.arange(n - 1)
         gn = rat[c.pairs[:, 0]] | rat[c.pairs[:, 1]]
-        H = _reduced_hessian(model, c, gn, pos, n - 1)
+        H = _reduced_hessian(model, c, gn, pos, free.size)
         H = H + sp.diags(np.repeat(np.where(rat[free], lam0 * model.k_v, 0.0), d), format="csc")
         b = F[free].ravel()
         ls = None
