@@ -202,7 +202,7 @@ def test_quench_through_the_switch():
     from granshear.quench import quench
 
     p = random_packing(32, 2, 0.80, seed=0)
-    kw = dict(dphi_min=1e-5, p_rtol=None)        # a short protocol: the switch, not the physics
+    kw = dict(dphi0=1e-3, dphi_min=1e-5, p_rtol=None)   # a short protocol: the switch, not the physics
     a = quench(p, 1e-2, **kw)
     b = quench(p, 1e-2, minimizer="newton", **kw)
     assert b.converged and b.params["fire"]["newton_switch"] == 1e-6
