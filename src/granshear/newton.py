@@ -1,21 +1,21 @@
-"""Contact-model energy, forces and Hessian in the tilted periodic box, and a trust-region Newton
-minimiser on the non-rattlers (the fast phase of ``minimizer="newton"``, `granshear.minimizers`).
+"""Contact-model energy, forces and Hessian in the tilted periodic box, and the Newton minimiser
+of ``minimizer="newton"`` (`granshear.minimizers.relax_newton`; no LAMMPS here).
 
 Model (paper, Methods): U = sum_<kl> (k_v/2) (1 - r_kl/D_kl)^2 over overlapping pairs,
 r_kl = |x_k - x_l - T_kl| with T_kl the lattice translation of the (tilted) cell that makes the
-pair a nearest image; forces F = -dU/dx; Hessian blocks K_c = V'' n n^T + (V'/r)(1 - n n^T)
-(same as `granshear.elastic`), H_kk = sum K_c, H_kl = -K_c.
+pair a nearest image (Verlet list with a skin); F = -dU/dx; Hessian blocks
+K_c = V'' n n^T + (V'/r)(1 - n n^T) (as `granshear.elastic`), H_kk = sum K_c, H_kl = -K_c.
+`BondModel`: the same law on a fixed list of bonds, in tension too (the predictor's model).
 
-Trust-region Newton (Levenberg-Marquardt form, More & Sorensen 1983 / Nocedal & Wright Alg. 4.1):
-the step p solves (H + lam 1) p = -g on the free degrees of freedom = the non-rattlers (< d + 1
-contacts, iteratively; recomputed every iteration from the current contacts) minus one pinned
-anchor particle (exact elimination of the d translation zero modes -- not a tether). lam = 0 is
-used when H is positive definite and the Newton step fits the trust radius; else lam > 0 is
-raised until both hold. Positive definiteness is certified by the inertia of a symmetric LDL^T
-factorisation (SuperLU in symmetric mode, no off-diagonal pivoting: the signs of diag(U) are the
-signs of D, Sylvester's law). Steps are accepted on the energy (ratio actual / predicted
-decrease > eta) and, where the predicted decrease is below double-precision resolution of U, on
-the gradient norm. The trust radius starts at the overlap scale. Rattlers do not move here.
+`newton_minimize`: Newton with a Wolfe line search on the true energy (U is C^1, so phi'(t) is
+continuous across contact changes), contacts recomputed every iteration, one non-rattler anchor
+pinned (the d translation zero modes eliminated exactly, not tethered), Gauss-Newton terms for
+the contacts of rattlers, positive definiteness gated by the inertia of a symmetric LDL^T
+(SuperLU in symmetric mode without off-diagonal pivots: the signs of diag(U) are those of D,
+Sylvester's law), shifts lam 1 only when that fails, CG preconditioned with the last
+factorisation between factorisations. NOTE: a trust-region (Levenberg-Marquardt) version was
+tried first and dropped: near jamming its ratio test rejects almost every step as contacts
+close inside the region, and the radius collapses (measured N = 256, P0 = 1e-2).
 """
 from __future__ import annotations
 
@@ -182,15 +182,15 @@ def _mean_force(F):
     return float(np.mean(np.sqrt(np.einsum("ia,ia->i", F, F))))
 
 
-def _line_search(model, x, p, U0, F0, max_move, max_evals=16, c1=1e-4, c2=0.1):
+def _line_search(model, x, p, U0, F0, max_move, max_evals=16, c1=1e-4, c2=0.1, t_max=np.inf):
     """Step t along p (N, d) with the strong Wolfe conditions on phi(t) = U(x + t p) (U is C^1:
     phi' = -F.p is continuous across contact changes): expand from t = 1 while phi' < 0,
-    then safeguarded secant on phi'. Returns (t, U, F, contacts) of the best point or None."""
+    (up to ``t_max``), then safeguarded secant on phi'. Returns (t, U, F, contacts) of the best point or None."""
     dphi0 = -float(np.sum(F0 * p))
     if not dphi0 < 0:
         return None
     pmax = float(np.max(np.linalg.norm(p, axis=1)))
-    t_cap = max_move / pmax if pmax > 0 else 1.0
+    t_cap = min(t_max, max_move / pmax) if pmax > 0 else 1.0
     t, lo, hi, best = min(1.0, t_cap), (0.0, dphi0), None, None
     eps_u = 1e-14 * max(abs(U0), 1e-300)
     for _ in range(max_evals):
