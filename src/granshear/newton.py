@@ -245,9 +245,10 @@ def _negative_bound(model: ContactModel, c: Contacts, gn: np.ndarray) -> float:
     return float(2.0 * per.max())
 
 
-def _reduced_hessian(model: ContactModel, c: Contacts, gn: np.ndarray, pos: np.ndarray, m: int):
-    """(m x m) CSC Hessian on the free degrees of freedom (pos: particle -> reduced particle
-    index, -1 = pinned): exact blocks, Gauss-Newton blocks (V'/r term dropped) where ``gn``."""
+def _reduced_hessian(model: ContactModel, c: Contacts, gn: np.ndarray, pos: np.ndarray, m: int, diag=None):
+    """(m d x m d) CSC Hessian on the free degrees of freedom (pos: particle -> reduced particle
+    index, -1 = pinned): exact blocks, Gauss-Newton blocks (V'/r term dropped) where ``gn``,
+    plus ``diag`` (m d,) on the diagonal."""
     d = model.d
     r, D = c.distances, c.dij
     V1 = np.where(gn, 0.0, -(model.k_v / D) * (1.0 - r / D))
@@ -262,6 +263,10 @@ def _reduced_hessian(model: ContactModel, c: Contacts, gn: np.ndarray, pos: np.n
         rows.append((p[k, None] * d + a[None]).ravel())
         cols.append((q[k, None] * d + b[None]).ravel())
         vals.append((sgn * K[k]).ravel())
+    if diag is not None:
+        rows.append(np.arange(m * d))
+        cols.append(np.arange(m * d))
+        vals.append(np.asarray(diag, float))
     return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m * d, m * d))
 
 
@@ -342,8 +347,7 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
             pos = -np.ones(n, int)
             pos[free] = np.arange(n - 1)
         gn = rat[c.pairs[:, 0]] | rat[c.pairs[:, 1]]
-        H = _reduced_hessian(model, c, gn, pos, free.size)
-        H = H + sp.diags(np.repeat(np.where(rat[free], lam0 * model.k_v, 0.0), d), format="csc")
+        H = _reduced_hessian(model, c, gn, pos, free.size, np.repeat(np.where(rat[free], lam0 * model.k_v, 0.0), d))
         b = F[free].ravel()
         ls = None
         # NOTE: inexact Newton (Eisenstat-Walker-like): loose CG while far (contacts still
