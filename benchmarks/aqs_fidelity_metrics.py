@@ -13,7 +13,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 __all__ = ["on_grid", "ensemble_on_grid", "curve_distance_over_sem", "window_edges", "first_below",
-           "jamming_transitions", "within", "difference_z"]
+           "jamming_transitions", "within", "difference_z", "divergence_strain"]
 
 #: default strain windows of the curve metric (clipped to the compared range)
 WINDOWS = (0.0, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
@@ -106,8 +106,24 @@ def curve_distance_over_sem(ref_curves: Sequence, var_curves: Sequence, grid, wi
         wins.append(dict(lo=a, hi=b, distance=rms(m), points=int(m.sum()),
                          mean_diff=float(np.mean(diff[m])) if m.any() else math.nan,
                          mean_sem_ref=float(np.mean(sr[m])) if m.any() else math.nan))
+    ref_rms = float(np.sqrt(np.mean(mr[ok] ** 2))) if ok.any() else math.nan
+    rel = float(np.sqrt(np.mean(diff[ok] ** 2)) / ref_rms) if ok.any() and ref_rms > 0 else math.nan
     return dict(total=rms(use), windows=wins, n_points=int(use.sum()), n_degenerate=int((degenerate & ~same).sum()),
-                grid=g, z=z, mean_ref=mr, mean_var=mv, sem_ref=sr, sem_var=sv)
+                rel_diff=rel, grid=g, z=z, mean_ref=mr, mean_var=mv, sem_ref=sr, sem_var=sv)
+
+
+def divergence_strain(ref, var, rtol: float = 1e-6) -> float:
+    """First strain visited by both curves ((strain, y) pairs of one sample) where they differ by
+    more than ``rtol`` x max|y_ref| (the two protocols have reached different minima from there
+    on); NaN if they agree at every shared strain."""
+    xr, yr = (np.asarray(a, float) for a in ref)
+    xv, yv = (np.asarray(a, float) for a in var)
+    k = np.clip(np.searchsorted(xr, xv), 0, xr.size - 1)
+    k = np.where((k > 0) & (np.abs(xr[k - 1] - xv) < np.abs(xr[k] - xv)), k - 1, k)
+    shared = np.abs(xr[k] - xv) < 1e-9
+    scale = np.max(np.abs(yr)) if yr.size else 0.0
+    bad = shared & (np.abs(yv - yr[k]) > rtol * scale)
+    return float(xv[np.flatnonzero(bad)[0]]) if bad.any() else math.nan
 
 
 def first_below(strain, y, threshold: float, start: int = 1) -> float:

@@ -151,6 +151,14 @@ def _fmt(x, err=None, digits=3):
     return s
 
 
+def _div(r):
+    if r["is_reference"]:
+        return "—"
+    if not r.get("n_diverged"):
+        return f"never (0/{r['samples']})"
+    return f"{_fmt(r['divergence_strain_median'])} ({r['n_diverged']}/{r['samples']})"
+
+
 def _peak(r):
     if not np.isfinite(r.get("eps_peak", math.nan)):
         return "— (no peak in range)"
@@ -164,14 +172,14 @@ def _mark(r, o):
 
 def markdown_table(rows, rec, cost1000=None) -> str:
     out = ["| P0 | φg | variant | range ε ≤ | complete | samples | s / unit strain (ratio to ref) | minimisations / strain "
-           "| FIRE/CG iterations / strain | curve dist./SE | P(ε) dist./SE | ν | ε_peak (method) | σ_peak | ε_b "
+           "| FIRE/CG iterations / strain | paths part at ε (median, samples) | curve dist./SE (rel. diff.) | P(ε) dist./SE | ν | ε_peak (method) | σ_peak | ε_b "
            "| unjam ε (median) | re-jam ε (median) |",
-           "|" + "---|" * 17]
+           "|" + "---|" * 18]
     for r in sorted(rows, key=lambda r: (r["p0"], r["phi_g"], r["group"] != "main", r["step"], r["tol"],
                                          r["minimizer"])):
         if "seconds_per_strain" not in r:
             out.append(f"| {r['p0']:g} | {r['phi_g']:g} | {r['variant']} | — | no | {r['samples']} | "
-                       + " | ".join(["—"] * 11) + " |")
+                       + " | ".join(["—"] * 12) + " |")
             continue
         unj = "—" if r["p0"] >= 1 else (_fmt(r["unjam_strain_median"]) + f" ({r['n_unjammed']}/{r['samples']})"
                                         + _mark(r, "unjam"))
@@ -180,7 +188,8 @@ def markdown_table(rows, rec, cost1000=None) -> str:
             f"{r['strain_range']:g} | {'yes' if r['complete'] else 'no'} | {r['samples']} | "
             f"{_fmt(r['seconds_per_strain'])} ({_fmt(r['cost_ratio_seconds'], digits=2)}) | "
             f"{_fmt(r['minimizations_per_strain'])} | {_fmt(r['iterations_per_strain'])} | "
-            f"{_fmt(r['curve_error_over_sem'], digits=2)}{_mark(r, 'curve')} | "
+            f"{_div(r)} | "
+            f"{_fmt(r['curve_error_over_sem'], digits=2)}{_mark(r, 'curve')} ({_fmt(r.get('curve_rel_diff'), digits=2)}) | "
             f"{_fmt(r['pressure_error_over_sem'], digits=2)}{_mark(r, 'pressure')} | "
             f"{_fmt(r['nu'], r['nu_err'])}{_mark(r, 'nu')} | "
             f"{_peak(r)}{_mark(r, 'eps_peak')} | "
@@ -188,13 +197,16 @@ def markdown_table(rows, rec, cost1000=None) -> str:
             f"{_fmt(r['eps_b'], r['eps_b_err'])}{_mark(r, 'eps_b')} | {unj} | "
             f"{_fmt(r.get('rejam_strain_median')) if r['p0'] < 1 else '—'} |")
     out += ["", "Cheapest variant within one standard error of the reference at every φg (✓ above), by wall "
-            "seconds per unit strain:", "", "| P0 | observable | variant | cost / reference | on ε ≤ |", "|---|---|---|---|---|"]
+            "seconds per unit strain relative to the reference on the same range (force evaluations relative to the "
+            "reference in brackets):", "", "| P0 | observable | variant | wall time / reference (force evaluations) | on ε ≤ | "
+            "also within 1 SE |", "|---|---|---|---|---|---|"]
     for x in rec:
         if x["variant"] is None:
-            out.append(f"| {x['p0']:g} | {x['observable']} | — ({x['note']}) | | |")
+            out.append(f"| {x['p0']:g} | {x['observable']} | — ({x['note']}) | | | |")
         else:
-            out.append(f"| {x['p0']:g} | {x['observable']} | {x['variant']} | {x['cost_ratio_seconds']:.2g} | "
-                       f"{x['strain_range']:g} |")
+            out.append(f"| {x['p0']:g} | {x['observable']} | {x['variant']} | {x['cost_ratio_seconds']:.2g} "
+                       f"({x['cost_ratio_evaluations']:.2g}) | {x['strain_range']:g} | "
+                       f"{', '.join(v for v in x['passing'] if v != x['variant'])} |")
     if cost1000:
         out += ["", "Cost at N = 1000 (one state, φg = 0.62, ε from 0 to the range shown):", "",
                 "| P0 | variant | range | s / step | s / unit strain | minimisations / strain | iterations / strain | "

@@ -46,11 +46,15 @@ def load_curve(path: Path):
     try:
         st = Store(path, create=False)
         runs = sorted((r for r in st.runs() if r.startswith("seg")), key=lambda r: int(r[3:]))
-        cols = {k: [] for k in ("strain", "stress", "pressure", "iterations", "wall_time")}
+        cols = {k: [] for k in ("strain", "stress", "pressure", "iterations", "wall_time", "trials",
+                                "trial_iterations")}
         for k, r in enumerate(runs):
             lg = st.read_log(r)
             if not len(lg.get("strain", [])):
                 break
+            if "trials" not in lg:  # fixed steps: one minimisation per row
+                lg = dict(lg, trials=(np.arange(len(lg["strain"])) > 0).astype(float),
+                          trial_iterations=lg["iterations"])
             for c in cols:
                 a = np.asarray(lg[c], float)
                 cols[c].append(a if k == 0 else a[1:])  # row 0 of seg k repeats the end of seg k-1
@@ -107,13 +111,18 @@ def group_observables(curves, step):
 
 
 def _cost(curves, e_hi):
+    """Cost per unit strain over (0, e_hi]. Minimisations and iterations include the rejected
+    trial steps of the adaptive controller (its ``trials``/``trial_iterations`` columns); its
+    wall time (the log holds the accepted trial's) is scaled by trial_iterations/iterations."""
     mins, its, secs = [], [], []
     for c in curves:
         m = (c["strain"] <= e_hi + 1e-12)
         m[0] = False
-        mins.append(m.sum() / e_hi)
-        its.append(np.sum(c["iterations"][m]) / e_hi)
-        secs.append(np.sum(c["wall_time"][m]) / e_hi)
+        mins.append(np.sum(c["trials"][m]) / e_hi)
+        its.append(np.sum(c["trial_iterations"][m]) / e_hi)
+        acc = np.sum(c["iterations"][m])
+        scale = np.sum(c["trial_iterations"][m]) / acc if acc > 0 else 1.0
+        secs.append(np.sum(c["wall_time"][m]) * scale / e_hi)
     epi = np.nanmean([c["evals_per_iteration"] for c in curves])
     return dict(minimizations_per_strain=float(np.mean(mins)), iterations_per_strain=float(np.mean(its)),
                 evaluations_per_strain=float(np.mean(its) * epi) if np.isfinite(epi) else math.nan,
@@ -161,7 +170,9 @@ def compare(p0, phi_g, data, variants, n, planned):
         row = dict(base, strain_range=e_hi, complete=bool(e_hi >= planned[v["group"]] - 1e-9), failed=failed or None,
                    **cost, cost_ratio_seconds=cost["seconds_per_strain"] / cost_ref["seconds_per_strain"],
                    cost_ratio_iterations=cost["iterations_per_strain"] / cost_ref["iterations_per_strain"],
+                   cost_ratio_evaluations=cost["evaluations_per_strain"] / cost_ref["evaluations_per_strain"],
                    curve_error_over_sem=cd["total"], pressure_error_over_sem=pd["total"],
+                   curve_rel_diff=cd["rel_diff"], pressure_rel_diff=pd["rel_diff"],
                    curve_error_windows=[dict(lo=w["lo"], hi=w["hi"], distance=w["distance"]) for w in cd["windows"]],
                    pressure_error_windows=[dict(lo=w["lo"], hi=w["hi"], distance=w["distance"])
                                            for w in pd["windows"]])
@@ -199,6 +210,11 @@ def compare(p0, phi_g, data, variants, n, planned):
                        if np.isfinite(uv - ur).any() else math.nan)
         else:
             row.update(unjam_strain_median=math.nan, rejam_strain_median=math.nan, n_unjammed=0)
+        div = np.array([M.divergence_strain((r["strain"], r["stress"]), (w["strain"], w["stress"]))
+                        for r, w in zip(R, V)])
+        row.update(divergence_strain_median=float(np.nanmedian(div)) if np.isfinite(div).any() else math.nan,
+                   n_diverged=int(np.isfinite(div).sum()),
+                   divergence_strain_each=[None if not np.isfinite(x) else float(x) for x in div])
         row["within_1se"] = verdicts(row)
         rows.append(row)
     return rows
@@ -247,6 +263,7 @@ def recommend(rows) -> list:
                             seconds_per_strain=float(np.mean([r["seconds_per_strain"] for r in g])),
                             cost_ratio_seconds=s,
                             cost_ratio_iterations=float(np.mean([r["cost_ratio_iterations"] for r in g])),
+                            cost_ratio_evaluations=float(np.mean([r["cost_ratio_evaluations"] for r in g])),
                             passing=sorted(x[1] for x in ok),
                             strain_range=float(min(r["strain_range"] for r in g))))
     return out

@@ -79,3 +79,12 @@ def test_jamming_transitions_and_within():
     assert m.within(1.05, 1.0, 0.03, 0.04) is True and m.within(1.06, 1.0, 0.03, 0.04) is False
     assert m.within(float("nan"), 1.0, 0.1) is None
     assert m.difference_z(1.0, 1.0, 0.0) == 0.0 and m.difference_z(2.0, 1.0, 0.5) == pytest.approx(2.0)
+
+
+def test_divergence_strain():
+    x = np.linspace(0, 0.01, 101)
+    y = 3 * x
+    yv = y.copy()
+    yv[60:] += 1e-3  # the variant reaches another minimum from eps = 0.006 on
+    assert m.divergence_strain((x, y), (x[::5], yv[::5])) == pytest.approx(0.006)
+    assert math.isnan(m.divergence_strain((x, y), (x[::10], y[::10] * (1 + 1e-9))))
