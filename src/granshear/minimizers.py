@@ -43,7 +43,8 @@ class NewtonParams(FireParams):
     the Hessian block is not positive definite; newton_max_move: largest displacement of one
     particle per Newton step (in mean diameters); newton_skin: Verlet skin of the contact model;
     newton_close: a predictor + Newton that stops below this mean force hands its state to FIRE
-    (above it, FIRE restarts from the start state).
+    (above it, FIRE restarts from the start state); newton_max_factorizations: sparse
+    factorisations allowed per Newton phase (the dominant cost at N = 1000).
     The result is accepted only when LAMMPS' own forces meet the paper's rule (mean residual
     force per particle < tol); otherwise FIRE finishes (and says so in the message).
     """
@@ -54,6 +55,7 @@ class NewtonParams(FireParams):
     newton_max_move: float = 0.05
     newton_skin: float = 0.1
     newton_close: float = 1e-9
+    newton_max_factorizations: int = 10
 
     def validate(self):
         super().validate()
@@ -63,9 +65,10 @@ class NewtonParams(FireParams):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        v = self.newton_maxiter
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-            raise ValueError(f"newton_maxiter must be an integer >= 0, got {v!r}")
+        for name in ("newton_maxiter", "newton_max_factorizations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
         return self
 
     def fire(self, **over) -> FireParams:
@@ -216,7 +219,7 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
     def newton(m, x):
         nonlocal ev, it
         out = run_newton(m, x, ftol=0.5 * p.tol, max_iter=p.newton_maxiter, max_move=p.newton_max_move,
-                         lam0=p.newton_lam0)
+                         lam0=p.newton_lam0, max_factorizations=p.newton_max_factorizations)
         ev += out.evaluations
         it += out.iterations
         return out

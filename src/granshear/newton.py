@@ -298,7 +298,7 @@ def _pcg(H, b, prec, rtol: float, maxit: int):
 
 def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, max_move: float = 0.05,
                     lam0: float = 1e-8, cg_rtol: float = 1e-8, cg_maxit: int = 15,
-                    unjammed_gn: bool = True) -> NewtonOutcome:
+                    unjammed_gn: bool = True, max_factorizations: int = 10) -> NewtonOutcome:
     """Newton from ``x0`` until the mean residual force per particle (model, all particles)
     < ``ftol``, on all particles but one pinned non-rattler anchor (the d translations
     eliminated, not tethered): the direction solves H p = F with H = the exact Hessian of the
@@ -311,7 +311,8 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
     ``max_move`` per particle. Never goes uphill; stops with converged=False when no descent
     step is found. Without a rigid cluster (fewer than d + 2 non-rattlers: unjammed) every
     particle is treated as a rattler (Gauss-Newton towards zero energy, nothing pinned) unless
-    ``unjammed_gn`` is False (then it stops, converged=False).
+    ``unjammed_gn`` is False (then it stops, converged=False). It also stops after
+    ``max_factorizations`` factorisations (each costs ~2000 FIRE iterations at N = 1000 here).
     NOTE (measured near jamming, N = 256, P0 = 1e-2): rattlers touching the network under
     compression are unstable tangentially (V'/r < 0, |V'/r| ~ 1e-3), so the exact Hessian of all
     touching particles needs lam ~ 1e-4..1e-3 and stalls; stepping rattlers and network in turn
@@ -356,6 +357,9 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
         rtol = cg_rtol if fm < 1e3 * ftol else 1e-3
         for fresh in ((False, True) if lu is not None else (True,)):
             if fresh:
+                if nfac >= max_factorizations:
+                    return NewtonOutcome(x, False, it, model.evaluations - ev0, nfac,
+                                         f"factorisation budget {max_factorizations} used up", fm, lam_max)
                 lu, lam, nf = _shifted_factor(H, model.k_v, lam0, _negative_bound(model, c, gn))
                 nfac += nf
                 n_bad = 0
