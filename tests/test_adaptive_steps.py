@@ -138,3 +138,33 @@ def test_analysis_of_adaptive_curves(runs):
     bf, ba = breaking_points([(fixed.strain, fixed.stress)]), breaking_points([(ad.strain, ad.stress)])
     assert ba.eps_b[0] == pytest.approx(bf.eps_b[0], abs=1e-12)
     assert ba.drop[0] == pytest.approx(bf.drop[0], rel=1e-6)
+
+
+def _step(strain, stress, energy, pressure, n=100, box=(5.0, 5.0, 4.0)):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(strain=strain, stress=stress, energy=energy, pressure=pressure, iterations=1,
+                           packing=SimpleNamespace(n=n, box=np.array(box)))
+
+
+@pytest.mark.parametrize("after,event", [
+    (_step(1e-3, 1.0 + 1e-3, 1e-4 + 100.0 * 1.0005 * 1e-3 / 100, 1.0), False),      # elastic: dU = V sigma de
+    (_step(1e-3, 0.99, 1e-4 + 100.0 * 0.995 * 1e-3 / 100, 1.0), True),              # stress drop
+    (_step(1e-3, 1.0 + 1e-3, 1e-4, 1.0), True),                                     # work check: energy lost
+    (_step(1e-3, 1.0 + 1e-3, 1e-20, 1e-9), True),                                   # unjammed after the step
+])
+def test_event_criteria(after, event):
+    """The three event criteria of AdaptiveSteps on hand-made states (V = 100, N = 100)."""
+    c = shear.AdaptiveSteps(1e-4, 1e-3)
+    c.plan([0.0, 0.01])
+    c.i, c.pending = 0, 10
+    before = _step(0.0, 1.0, 1e-4, 1.0)
+    assert c._event(before, after) is event
+
+
+def test_unjammed_round_off_is_not_an_event():
+    c = shear.AdaptiveSteps(1e-4, 1e-3)
+    c.plan([0.0, 0.01])
+    c.i, c.pending = 0, 10
+    before, after = _step(0.0, 3e-10, 1e-24, 2e-10), _step(1e-3, -2e-10, 2e-24, 1e-10)
+    assert c._event(before, after) is False

@@ -25,7 +25,7 @@ Every minimisation follows the paper's rule and a failure raises `NotConvergedEr
 """
 from ..minimizers import MINIMIZERS, relax
 from .aqs import aqs
-from .control import FixedSteps, StepController
+from .control import AdaptiveSteps, FixedSteps, StepController
 from .cycle import AnnealResult, cycle, mechanical_anneal
 from .decompress import DecompressionResult, compress_to_pressure, decompress_to_jamming, paper_decompression_step
 from .path import apply_strain, strain_path, total_strain
@@ -39,5 +39,5 @@ _stored_run = stored_run  # the name the frictional pipeline and older callers i
 __all__ = ["ShearStep", "ShearResult", "CycleResult", "AnnealResult", "DecompressionResult",
            "strain_path", "total_strain", "relax", "iter_shear", "aqs", "cycle", "mechanical_anneal",
            "decompress_to_jamming", "paper_decompression_step", "compress_to_pressure",
-           "ShearProtocol", "StepController", "FixedSteps", "MINIMIZERS", "shear_step", "apply_strain", "run_path",
+           "ShearProtocol", "StepController", "FixedSteps", "AdaptiveSteps", "MINIMIZERS", "shear_step", "apply_strain", "run_path",
            "LOG_COLUMNS"]

@@ -16,7 +16,7 @@ from .step import ShearStep
 
 __all__ = ["aqs"]
 
-_ADAPTIVE = ("grow_after", "stress_drop", "work_rtol", "work_atol", "event_e_jam")
+_ADAPTIVE = ("grow_after", "stress_drop", "stress_atol", "work_rtol", "work_atol", "event_e_jam")
 
 
 def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float = 1e3, pair: str = "types",
@@ -46,7 +46,7 @@ def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float =
     max_step : None (default) = the paper's fixed steps; a strain >= ``step`` = event-resolved
         adaptive steps (`granshear.shear.control.AdaptiveSteps`): steps grow up to ``max_step``
         on elastic stretches and are bisected down to ``step`` onto every plastic event; the
-        thresholds ``grow_after``, ``stress_drop``, ``work_rtol``, ``work_atol``,
+        thresholds ``grow_after``, ``stress_drop``, ``stress_atol``, ``work_rtol``, ``work_atol``,
         ``event_e_jam`` are keywords too (see `ShearProtocol`)
 
     Returns a `ShearResult` (``.strain``, ``.stress``, ``.pressure``, ``.energy``,

@@ -119,11 +119,15 @@ class AdaptiveSteps(StepController):
     last accepted fine index i the trial goes to i + h (never across a waypoint), h a number of
     fine steps, 1 <= h <= max_step/step. A trial is an *event* when
 
-    - the stress drops: d (sigma_after - sigma_before) < -stress_drop * max(P_before, P_after)
-      (d = +1 on a forward leg, -1 on a backward one);
+    - the stress drops: d (sigma_after - sigma_before) < -(stress_drop * max(P_before, P_after)
+      + stress_atol) (d = +1 on a forward leg, -1 on a backward one; stress_atol = 1e-8, the
+      atlas' unjamming pressure, keeps the round-off of unjammed states, sigma ~ 1e-10, from
+      counting as drops);
     - the work check fails: |U_after - U_before - V (sigma_before + sigma_after)/2 d_eps| >
       work_rtol * V |sigma_mean d_eps| + work_atol * N (U = N E/N; elastically dU/deps = V sigma,
-      so a dissipative event shows here even when it cancels in sigma);
+      so a dissipative event shows here even when it cancels in sigma; work_atol = 1e-10 per
+      particle is far below a jammed step's work, ~1e-7 at P0 = 1e-2, and far above an unjammed
+      one's, ~1e-13);
     - the jammed state changes: (E/N > e_jam) before and after differ.
 
     An event in a trial of more than one fine step rejects it (the runner restores the state
@@ -141,7 +145,8 @@ class AdaptiveSteps(StepController):
     columns = ("fine_index", "trials", "trial_iterations", "event")
 
     def __init__(self, step: float, max_step: float, grow_after: int = 2, stress_drop: float = 1e-4,
-                 work_rtol: float = 1e-2, work_atol: float = 1e-13, e_jam: float = 1e-13):
+                 stress_atol: float = 1e-8, work_rtol: float = 1e-2, work_atol: float = 1e-10,
+                 e_jam: float = 1e-13):
         self.step = check_step(step)
         self.max_step = check_step(max_step, "max_step")
         if self.max_step < self.step * (1 - 1e-12):
@@ -149,13 +154,13 @@ class AdaptiveSteps(StepController):
         if isinstance(grow_after, bool) or not isinstance(grow_after, (int, np.integer)) or grow_after < 1:
             raise ValueError(f"grow_after (quiet steps before the step doubles) must be an integer >= 1, "
                              f"got {grow_after!r}")
-        for name, v in (("stress_drop", stress_drop), ("work_rtol", work_rtol), ("work_atol", work_atol),
-                        ("e_jam", e_jam)):
+        for name, v in (("stress_drop", stress_drop), ("stress_atol", stress_atol), ("work_rtol", work_rtol),
+                        ("work_atol", work_atol), ("e_jam", e_jam)):
             if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} (event threshold) must be a finite number >= 0, got {v!r}")
         self.hmax = max(1, int(np.floor(self.max_step / self.step + 1e-9)))
         self.grow_after, self.stress_drop, self.work_rtol = int(grow_after), float(stress_drop), float(work_rtol)
-        self.work_atol, self.e_jam = float(work_atol), float(e_jam)
+        self.work_atol, self.e_jam, self.stress_atol = float(work_atol), float(e_jam), float(stress_atol)
         self.path = None
         self.i, self.h, self.quiet, self.pending, self.bound = 0, 1, 0, None, None
         self.trials, self.trial_iterations = 0, 0
@@ -186,7 +191,7 @@ class AdaptiveSteps(StepController):
         leg = next(k for k, e in enumerate(self.ends) if e >= self.pending)
         d = 1.0 if self.path[self.ends[leg]] > self.path[self.ends[leg - 1]] else -1.0
         P = max(abs(before.pressure), abs(after.pressure))
-        if d * (after.stress - before.stress) < -self.stress_drop * P:
+        if d * (after.stress - before.stress) < -(self.stress_drop * P + self.stress_atol):
             return True
         n = after.packing.n
         vol = float(np.prod(after.packing.box))

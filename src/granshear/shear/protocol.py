@@ -37,7 +37,7 @@ class ShearProtocol:
     rows after s seconds; snapshot_strains / snapshot_every: packings kept.
     max_step: None = the paper's fixed steps (`FixedSteps`); a value >= step = event-resolved
     adaptive steps (`AdaptiveSteps`: up to max_step on elastic stretches, bisected down to step
-    at every event) with its event thresholds grow_after, stress_drop (relative to P),
+    at every event) with its event thresholds grow_after, stress_drop (relative to P), stress_atol,
     work_rtol / work_atol (the work check dU = V sigma d_eps), event_e_jam (jammed if E/N > it).
     """
 
@@ -55,8 +55,9 @@ class ShearProtocol:
     max_step: Optional[float] = None
     grow_after: int = 2
     stress_drop: float = 1e-4
+    stress_atol: float = 1e-8
     work_rtol: float = 1e-2
-    work_atol: float = 1e-13
+    work_atol: float = 1e-10
     event_e_jam: float = 1e-13
 
     # ------------------------------------------------------------------ construction
@@ -116,7 +117,8 @@ class ShearProtocol:
         if self.max_step is None:
             return FixedSteps(self.step)
         return AdaptiveSteps(self.step, self.max_step, grow_after=self.grow_after, stress_drop=self.stress_drop,
-                             work_rtol=self.work_rtol, work_atol=self.work_atol, e_jam=self.event_e_jam)
+                             stress_atol=self.stress_atol, work_rtol=self.work_rtol, work_atol=self.work_atol,
+                             e_jam=self.event_e_jam)
 
     def identity(self, kind: str, waypoints, packing, extra: Optional[dict] = None) -> dict:
         """The run's stored parameters (compared on resume): what defines its physics."""
@@ -129,7 +131,8 @@ class ShearProtocol:
         if self.max_step is None:
             return {}  # fixed steps: the parameters as stored before controllers existed
         return {"controller": dict(name="adaptive", max_step=float(self.max_step), grow_after=int(self.grow_after),
-                                   stress_drop=float(self.stress_drop), work_rtol=float(self.work_rtol),
+                                   stress_drop=float(self.stress_drop), stress_atol=float(self.stress_atol),
+                                   work_rtol=float(self.work_rtol),
                                    work_atol=float(self.work_atol), e_jam=float(self.event_e_jam))}
 
     def as_dict(self) -> dict:
