@@ -185,9 +185,36 @@ def plot():
     fig.savefig(OUT.with_suffix(".png"), dpi=120)
 
 
+def table() -> str:
+    """Markdown table of every stored AQS case: method, N, P0, evaluations/step, wall/step,
+    same minimum (jammed steps), how often Newton finished."""
+    data = json.loads(OUT.read_text())
+    lines = ["| method | N | P0 | steps (jammed) | evaluations/step mean (median) | wall/step [s] | "
+             "FIRE/this evaluations | FIRE/this wall | same minimum, jammed steps | Newton finished |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for k, c in data.items():
+        if not k.startswith("aqs"):
+            continue
+        for name, sm in c["summary"].items():
+            jam = sm.get("steps_jammed", "")
+            same = f"{sm['frac_same_p_jammed']:.0%}" if "frac_same_p_jammed" in sm else "(reference)"
+            fin = f"{sm['frac_newton_finished']:.0%}" if name.startswith("newton") else ""
+            lines.append(f"| {name} | {c['n']} | {c['p0']:g} | {sm['steps']} ({jam}) | {sm['evaluations_mean']:.0f} "
+                         f"({sm['evaluations_median']:.0f}) | {sm['wall_mean']:.2f} | "
+                         f"{sm['evaluation_ratio_fire_over_this']:.1f} | {sm['wall_ratio_fire_over_this']:.2f} | "
+                         f"{same} | {fin} |")
+    for k, c in data.items():
+        if k.startswith("quench"):
+            for name, r in c["results"].items():
+                lines.append(f"| quench: {name} | {c['n']} | {c['p0']:g} | {r['n_minimizations']} minimisations | "
+                             f"{r['iterations']} iterations in all | {r['wall']:.0f} (total) | | | "
+                             f"phi_j {r['phi_j']:.6f}, P {r['pressure']:.4g} | |")
+    return "\n".join(lines)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("section", choices=["aqs", "quench", "plot"])
+    ap.add_argument("section", choices=["aqs", "quench", "plot", "table"])
     ap.add_argument("--n", type=int, default=256)
     ap.add_argument("--p0", type=float, default=1e-2)
     ap.add_argument("--seed", type=int, default=0)
@@ -201,6 +228,9 @@ def main():
         merge(f"aqs_n{a.n}_p{a.p0:g}", sec_aqs(a))
     elif a.section == "quench":
         merge(f"quench_n{a.n}_p{a.p0:g}", sec_quench(a))
+    elif a.section == "table":
+        print(table())
+        return
     plot()
 
 

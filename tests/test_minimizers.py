@@ -211,3 +211,16 @@ def test_quench_through_the_switch():
     # Newton goes to E = 0 elsewhere) and the quench then compresses different configurations;
     # measured here 0.83779 (FIRE) vs 0.83751 (newton), N = 32, 2D
     assert b.phi_j == pytest.approx(a.phi_j, abs=3e-3)
+
+
+def test_aqs_through_the_switch_gives_the_fire_curve():
+    from granshear.shear import aqs
+
+    s = _jammed(48, 2, 0.86, seed=6)
+    p = s.packing()
+    s.close()
+    a = aqs(p, 5e-3, 1e-3)
+    b = aqs(p, 5e-3, 1e-3, minimizer="newton")
+    assert b.params["minimizer"]["newton_switch"] == 1e-6
+    assert np.allclose(b.stress, a.stress, rtol=0, atol=1e-8 * float(np.max(a.pressure)))
+    assert np.allclose(b.pressure, a.pressure, rtol=1e-8)
