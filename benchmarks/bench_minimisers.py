@@ -171,18 +171,24 @@ def plot():
     import matplotlib.pyplot as plt
     data = json.loads(OUT.read_text())
     cases = [k for k in data if k.startswith("aqs")]
-    fig, axes = plt.subplots(1, max(len(cases), 1), figsize=(4.2 * max(len(cases), 1), 3.6), squeeze=False)
-    for ax, k in zip(axes[0], cases):
+    nc = max(len(cases), 1)
+    fig, axes = plt.subplots(2, nc, figsize=(4.2 * nc, 6.4), squeeze=False)
+    for col, k in enumerate(cases):
         c = data[k]
         for name, rr in c["rows"].items():
-            ax.semilogy([r["step"] for r in rr], [r["evaluations"] for r in rr], "o-", ms=3,
-                        label=f"{name}: {c['summary'][name]['evaluations_mean']:.0f}/step")
-        ax.set_title(f"AQS N={c['n']} P0={c['p0']:g}", fontsize=9)
-        ax.set_xlabel("step (delta eps = 1e-4)")
-        ax.set_ylabel("force evaluations")
-        ax.legend(fontsize=6)
+            st = [r["step"] for r in rr]
+            sm = c["summary"][name]
+            axes[0, col].semilogy(st, [r["evaluations"] for r in rr], "o-", ms=3,
+                                  label=f"{name}: {sm['evaluations_mean']:.0f}/step")
+            axes[1, col].semilogy(st, [r["wall"] for r in rr], "o-", ms=3, label=f"{name}: {sm['wall_mean']:.2f} s/step")
+        axes[0, col].set_title(f"AQS 3D N={c['n']} P0={c['p0']:g} (delta eps = 1e-4)", fontsize=9)
+        axes[0, col].set_ylabel("force evaluations per step")
+        axes[1, col].set_ylabel("wall time per step [s] (loaded 2-core machine)")
+        axes[1, col].set_xlabel("step")
+        for ax in axes[:, col]:
+            ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(OUT.with_suffix(".png"), dpi=120)
+    fig.savefig(OUT.with_suffix(".png"), dpi=110)
 
 
 def table() -> str:

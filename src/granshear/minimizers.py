@@ -150,15 +150,25 @@ def _predictor_bonds(session: LammpsSession, x, cell):
     """The non-rattler network (pairs; empty if it was unjammed) of the last minimum
     `relax_newton` left in ``session``, if the session's state is an affine image of it (only
     the box changed since: positions of the network's particles -- of all particles if it was
-    unjammed -- equal to 1e-6 in length, a tenth of the overlaps near jamming; rattlers may have
-    moved), else None. It is only the start of Newton on the true model, which LAMMPS certifies."""
+    unjammed -- equal to 1e-6 in length up to a uniform translation, a tenth of the overlaps near
+    jamming; rattlers may have moved), else None. It is only the start of Newton on the true model, which LAMMPS certifies."""
     last = getattr(session, "_newton_last", None)
     if last is None or last["frac"].shape != x.shape:
         return None
     idx = np.unique(last["pairs"]) if len(last["pairs"]) else np.arange(x.shape[0])
     ds = _frac(x[idx], cell) - last["frac"][idx]
-    ds -= np.round(ds)
-    return last["pairs"] if float(np.max(np.abs(ds @ cell))) < 1e-6 else None
+    dx = (ds - np.round(ds)) @ cell
+    dx -= dx.mean(0)   # NOTE: measured, FIRE's minimum sits ~2e-6 off Newton's by a uniform translation
+    return last["pairs"] if float(np.max(np.abs(dx))) < 1e-6 else None
+
+
+def _recentred(x, x0, cell):
+    """``x`` translated so that the mean displacement from ``x0`` (minimum images: the
+    positions may be wrapped differently) is zero: FIRE conserves the centre of mass."""
+    dx = x - x0
+    s = _frac(dx, cell)
+    dx = (s - np.round(s)) @ cell
+    return x - dx.mean(0)
 
 
 def _remember(session: LammpsSession, model, cell):
@@ -167,7 +177,8 @@ def _remember(session: LammpsSession, model, cell):
 
     x = session.positions()
     _, _, c = model.evaluate(x)
-    session._newton_last = dict(frac=_frac(x, cell), pairs=nw.network(c, session.d))
+    session._newton_last = dict(frac=_frac(x, cell), pairs=nw.network(c, session.d),
+                                precond=getattr(session, "_newton_precond", None))
 
 
 def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_particle: float = -1.0,
@@ -191,7 +202,6 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
     p = params.validate()
     cell = _cell(session)
     x0 = session.positions()
-    com = x0.mean(0)
     ev = it = 0
     notes = []
 
@@ -200,7 +210,7 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
 
     def certify(out, how):
         nonlocal ev
-        session.set_positions(out.x + (com - out.x.mean(0)))
+        session.set_positions(_recentred(out.x, x0, cell))
         obs = session.observables()
         ev += 1
         if obs["mean_force"] < p.tol:
@@ -217,9 +227,14 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
         return None
 
     def newton(m, x):
+        # NOTE: the last factorisation (this call's or the last minimum's) preconditions CG: in
+        # the elastic branch a step then needs no factorisation at all
         nonlocal ev, it
         out = run_newton(m, x, ftol=0.5 * p.tol, max_iter=p.newton_maxiter, max_move=p.newton_max_move,
-                         lam0=p.newton_lam0, max_factorizations=p.newton_max_factorizations)
+                         lam0=p.newton_lam0, max_factorizations=p.newton_max_factorizations,
+                         precond=getattr(session, "_newton_precond", None))
+        if getattr(out, "precond", None) is not None:
+            session._newton_precond = out.precond
         ev += out.evaluations
         it += out.iterations
         return out
@@ -246,7 +261,7 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
                 # NOTE: measured (N = 256, P0 = 1e-2): Newton stalls at mean force ~5e-11 where a
                 # contact of the minimum has ~zero overlap (the network flips as it opens); the
                 # state already is the minimum to ~1e-10 in position, so FIRE finishes from it.
-                session.set_positions(out.x + (com - out.x.mean(0)))
+                session.set_positions(_recentred(out.x, x0, cell))
                 r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
                 return _combined(r2, it, ev, t0, notes, "FIRE finishes from the Newton state", session, model(),
                                  cell)
@@ -281,7 +296,7 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
                 # NOTE: Newton never goes uphill, so its state is in the basin FIRE was in and
                 # closer to the minimum: FIRE finishes from it.
                 notes.append(f"newton phase stopped after {out.iterations} iterations ({out.reason})")
-                session.set_positions(out.x + (com - out.x.mean(0)))
+                session.set_positions(_recentred(out.x, x0, cell))
         except Exception as exc:  # the model must never take the run down: FIRE finishes
             notes.append(f"newton phase raised {type(exc).__name__}: {exc}")
             session.set_positions(x1)

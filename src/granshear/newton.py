@@ -164,7 +164,7 @@ def factor_pd(A: sp.spmatrix):
 
 @dataclass
 class NewtonOutcome:
-    """Result of `trust_newton`: final positions, whether the model's mean force met ``ftol``,
+    """Result of `newton_minimize`: final positions, whether the model's mean force met ``ftol``,
     iterations, energy/force evaluations, factorisations, why it stopped, final mean force
     (model, all particles) and the largest lam used."""
 
@@ -176,6 +176,7 @@ class NewtonOutcome:
     reason: str
     mean_force: float
     lam_max: float
+    precond: object = None   # (anchor, factorisation) of the last Hessian: the next call's preconditioner
 
 
 def _mean_force(F):
@@ -298,7 +299,7 @@ def _pcg(H, b, prec, rtol: float, maxit: int):
 
 def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, max_move: float = 0.05,
                     lam0: float = 1e-8, cg_rtol: float = 1e-8, cg_maxit: int = 15,
-                    unjammed_gn: bool = True, max_factorizations: int = 10) -> NewtonOutcome:
+                    unjammed_gn: bool = True, max_factorizations: int = 10, precond=None) -> NewtonOutcome:
     """Newton from ``x0`` until the mean residual force per particle (model, all particles)
     < ``ftol``, on all particles but one pinned non-rattler anchor (the d translations
     eliminated, not tethered): the direction solves H p = F with H = the exact Hessian of the
@@ -313,6 +314,8 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
     particle is treated as a rattler (Gauss-Newton towards zero energy, nothing pinned) unless
     ``unjammed_gn`` is False (then it stops, converged=False). It also stops after
     ``max_factorizations`` factorisations (each costs ~2000 FIRE iterations at N = 1000 here).
+    ``precond``: (anchor, factorisation) from an earlier call (`NewtonOutcome.precond`, e.g. the
+    last minimum's), used as CG preconditioner while that anchor stays a non-rattler.
     NOTE (measured near jamming, N = 256, P0 = 1e-2): rattlers touching the network under
     compression are unstable tangentially (V'/r < 0, |V'/r| ~ 1e-3), so the exact Hessian of all
     touching particles needs lam ~ 1e-4..1e-3 and stalls; stepping rattlers and network in turn
@@ -327,16 +330,27 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
     nfac, lam_max = 0, 0.0
     reason = f"max_iter {max_iter} reached"
     anchor, lu, lam, n_bad = -1, None, 0.0, 0
+    if precond is not None:
+        anchor, lu = precond
+        free = np.setdiff1d(np.arange(n), [anchor])
+        pos = -np.ones(n, int)
+        pos[free] = np.arange(n - 1)
+
+    def _done(*a):
+        o = NewtonOutcome(*a)
+        o.precond = (anchor, lu) if anchor >= 0 and lu is not None else None
+        return o
+
     for it in range(max_iter):
         fm = _mean_force(F)
         if fm < ftol:
-            return NewtonOutcome(x, True, it, model.evaluations - ev0, nfac, "converged", fm, lam_max)
+            return _done(x, True, it, model.evaluations - ev0, nfac, "converged", fm, lam_max)
         rat = rattlers(c, d)
         if (~rat).sum() < d + 2:
             # no rigid cluster (unjammed): everyone is a rattler, Gauss-Newton to zero energy,
             # nothing pinned (GN + lam0 k_v 1 is positive definite)
             if not unjammed_gn:
-                return NewtonOutcome(x, False, it, model.evaluations - ev0, nfac, "no rigid cluster (unjammed)", fm,
+                return _done(x, False, it, model.evaluations - ev0, nfac, "no rigid cluster (unjammed)", fm,
                                      lam_max)
             rat = np.ones(n, bool)
             if anchor != -2:
@@ -358,13 +372,13 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
         for fresh in ((False, True) if lu is not None else (True,)):
             if fresh:
                 if nfac >= max_factorizations:
-                    return NewtonOutcome(x, False, it, model.evaluations - ev0, nfac,
+                    return _done(x, False, it, model.evaluations - ev0, nfac,
                                          f"factorisation budget {max_factorizations} used up", fm, lam_max)
                 lu, lam, nf = _shifted_factor(H, model.k_v, lam0, _negative_bound(model, c, gn))
                 nfac += nf
                 n_bad = 0
                 if lu is None:
-                    return NewtonOutcome(x, False, it + 1, model.evaluations - ev0, nfac,
+                    return _done(x, False, it + 1, model.evaluations - ev0, nfac,
                                          "no positive-definite shift up to k_v", fm, lam_max)
                 lam_max = max(lam_max, lam)
                 sol = lu.solve(b)
@@ -379,10 +393,10 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
             if ls is not None:
                 break
         if ls is None:
-            return NewtonOutcome(x, False, it + 1, model.evaluations - ev0, nfac,
+            return _done(x, False, it + 1, model.evaluations - ev0, nfac,
                                  f"no descent step along the Newton direction (lam {lam:.1e})", fm, lam_max)
         t, U, F, c = ls
         x = x + t * p
     fm = _mean_force(F)
-    return NewtonOutcome(x, fm < ftol, max_iter, model.evaluations - ev0, nfac,
+    return _done(x, fm < ftol, max_iter, model.evaluations - ev0, nfac,
                          "converged" if fm < ftol else reason, fm, lam_max)
