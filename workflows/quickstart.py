@@ -40,8 +40,8 @@ import numpy as np
 # tau_alpha per sample with tau_alpha ~ 1.5e4 / 4-6e4 sweeps), dphi_p = 1e-4 (the quench
 # bisects onto P0 to 2 % anyway; fig3's presets use the same), adaptive AQS steps 1e-4 .. 2e-3.
 PRESETS = {
-    "small": dict(n=128, d=3, phi_g=[0.60, 0.62], sweeps=[100000, 250000], swap_window=0.2, p0=[1e-2, 10.0],
-                  samples=4, max_strain=0.25, step=1e-3, max_step=0.0, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-4,
+    "small": dict(n=128, d=3, phi_g=[0.60, 0.62], sweeps=[60000, 150000], swap_window=0.2, p0=[1e-2, 10.0],
+                  samples=4, max_strain=0.25, step=1e-3, max_step=0.0, dphi0=1e-3, dphi_min=1e-6, dphi_p=1e-4,
                   tol=1e-11, eps_min=1e-2, x=0.9, c=0.98, min_tau=3.0),
     # NOTE: one sample is noisy (single curves have stress drops); the ensemble presets average.
     "one": dict(n=128, d=3, phi_g=0.60, sweeps=3000, p0=1e-2, max_strain=0.25, step=1e-3, seed=0, dphi0=1e-4,
@@ -185,9 +185,10 @@ def _num(v, missing=math.nan) -> float:
 
 
 def analyse(tasks, out: Path, p: dict) -> list:
-    """`granshear.analysis.analyse_group` per (phi_g, P0): average curve, nu, yield point,
-    breaking points, bootstrap errors over samples; a failed fit is NaN with its message."""
-    from granshear.analysis import analyse_group
+    """`granshear.analysis.GroupAnalysis` per (phi_g, P0): average curve, nu, yield point,
+    breaking points, bootstrap errors over samples; a failed fit is NaN with its message. Added
+    here (`nu_spread`): the bootstrap distribution of nu itself and the single-sample nu."""
+    from granshear.analysis import GroupAnalysis
     from granshear.store import Store
 
     curves = {}
@@ -196,8 +197,10 @@ def analyse(tasks, out: Path, p: dict) -> list:
         curves.setdefault((t["p0"], t["phi_g"]), []).append((lg["strain"], lg["stress"]))
     groups = []
     for (p0, pg), cs in sorted(curves.items()):
+        ga = GroupAnalysis(eps_min=p["eps_min"], x=p["x"], c=p["c"])
         try:
-            r = analyse_group(cs, eps_min=p["eps_min"], x=p["x"], c=p["c"]).as_dict()
+            r = ga.compute(cs).as_dict()
+            r.update(nu_spread(ga, cs, p))
         except ValueError as exc:  # e.g. curves without a common strain range
             r = dict(n_samples=len(cs), nu=math.nan, nu_err=math.nan, eps_Y=math.nan, eps_Y_err=math.nan,
                      sigma_Y=math.nan, sigma_Y_err=math.nan, eps_b=math.nan, eps_b_err=math.nan,
@@ -206,8 +209,48 @@ def analyse(tasks, out: Path, p: dict) -> list:
     return groups
 
 
+def nu_spread(ga, curves, p: dict) -> dict:
+    """How nu is distributed over the samples, beside GroupAnalysis' nu_err (the std of the
+    bootstrap estimates).
+
+    NOTE (measured, issue 17): at P0 = 1e-2 and N = 128 each sample starts to carry stress at
+    its own strain (sigma ~ 0 first in some), so the bootstrap distribution of nu of the average
+    curve is strongly skewed (a long tail to nu ~ 5-10 from resamples made mostly of late
+    starters); its std is then a poor summary. So also: the 2.5-97.5 % percentile interval of the
+    same resamples (GroupAnalysis' draws: seed, n_resample), the fraction of them with nu > 1,
+    and nu of every single curve with the count above 1 and the two-sided sign-test p-value."""
+    from scipy.stats import binomtest
+
+    from granshear.analysis.curves import fit_nonlinear_exponent
+
+    Y, eps, n = ga.average.samples, ga.average.strain, len(curves)
+    boot = []
+    if n >= 2 and np.isfinite(ga.nu):
+        idx = np.random.default_rng(ga.seed).integers(0, n, size=(ga.n_resample, n))
+        for row in Y[idx].mean(axis=1):
+            try:
+                boot.append(fit_nonlinear_exponent(eps, row, eps_min=p["eps_min"], x=p["x"]).nu)
+            except ValueError:
+                pass
+    boot = np.asarray(boot)
+    single = []
+    for e, sg in curves:
+        try:
+            single.append(fit_nonlinear_exponent(e, sg, eps_min=p["eps_min"], x=p["x"]).nu)
+        except ValueError:
+            single.append(math.nan)
+    single = np.asarray(single)
+    ok = single[np.isfinite(single)]
+    above = int(np.sum(ok > 1))
+    lo, hi = np.percentile(boot, [2.5, 97.5]) if boot.size >= 20 else (math.nan, math.nan)
+    return dict(nu_lo95=float(lo), nu_hi95=float(hi), nu_frac_above_1=float(np.mean(boot > 1)) if boot.size else
+                math.nan, n_boot_ok=int(boot.size), nu_single=[float(v) for v in single], n_single_above_1=above,
+                n_single_ok=int(ok.size), sign_test_p=float(binomtest(above, ok.size).pvalue) if ok.size else math.nan)
+
+
 def hardening_verdict(groups) -> list:
-    """Plain sentences: nu > 1 (hardening) expected at P0 = 1e-2, nu <= 1 at P0 = 10."""
+    """Plain sentences: nu > 1 (hardening) expected at P0 = 1e-2, nu <= 1 at P0 = 10. The test is
+    the bootstrap 95 % interval of nu (see `nu_spread`); nu_err (the std) is quoted beside it."""
     lines = []
     for g in groups:
         nu, err = g["nu"], g["nu_err"]
@@ -215,19 +258,33 @@ def hardening_verdict(groups) -> list:
         if not np.isfinite(nu):
             lines.append(f"{head} nu not determined ({g.get('nu_message', 'fit failed')})")
             continue
-        if not (np.isfinite(err) and err > 0):
-            lines.append(f"{head} nu = {nu:.2f} without an error bar ({g.get('nu_err_message', 'no error')})")
+        lo, hi = g.get("nu_lo95", math.nan), g.get("nu_hi95", math.nan)
+        single = (f"; single samples: {g['n_single_above_1']} of {g['n_single_ok']} with nu > 1 (sign test p = "
+                  f"{g['sign_test_p']:.2g})") if g.get("n_single_ok") else ""
+        if not np.isfinite(lo):
+            lines.append(f"{head} nu = {nu:.2f} +- {err:.2f}, no bootstrap interval "
+                         f"({g.get('nu_err_message', 'too few successful resamples')}){single}")
             continue
-        z = (nu - 1.0) / err
-        if z > 2:
-            what = f"nu > 1 by {z:.1f} sigma: shear hardening"
-        elif z < -2:
-            what = f"nu < 1 by {-z:.1f} sigma: no hardening"
+        if lo > 1:
+            what = "nu > 1 (95 % interval above 1): shear hardening"
+        elif hi < 1:
+            what = "nu < 1 (95 % interval below 1): no hardening"
         else:
-            what = f"nu compatible with 1 ({z:+.1f} sigma)"
-        expect = "expected: hardening (nu > 1)" if g["p0"] < 1 else "expected: none (nu <= 1)"
-        ok = (z > 2) if g["p0"] < 1 else (z <= 2)
-        lines.append(f"{head} nu = {nu:.2f} +- {err:.2f}, {what} [{expect}: {'as in the paper' if ok else 'NOT shown'}]")
+            what = "nu compatible with 1 (95 % interval contains 1)"
+        expect, ok = ("hardening (nu > 1)", lo > 1) if g["p0"] < 1 else ("none (nu <= 1)", lo <= 1)
+        lines.append(f"{head} nu = {nu:.2f} +- {err:.2f} (bootstrap 95 % interval {lo:.2f} - {hi:.2f}, "
+                     f"{100 * g['nu_frac_above_1']:.0f} % of resamples > 1): {what} [expected: {expect}: "
+                     f"{'as in the paper' if ok else 'NOT shown'}]{single}")
+    from scipy.stats import binomtest
+
+    for p0 in sorted({g["p0"] for g in groups}):
+        v = np.concatenate([np.asarray(g.get("nu_single", []), float) for g in groups if g["p0"] == p0])
+        v = v[np.isfinite(v)]
+        if v.size:
+            k = int(np.sum(v > 1))
+            lines.append(f"P0 = {p0:g}, all phi_g: {k} of {v.size} single samples have nu > 1 (nu = "
+                         f"{np.min(v):.2f} - {np.max(v):.2f}; two-sided sign test against nu = 1: p = "
+                         f"{binomtest(k, v.size).pvalue:.2g})")
     return lines
 
 
@@ -258,11 +315,13 @@ def print_ensemble(rows, groups, verdict, wall, p):
               f"i.e. ~{c['cpu'] / 2:.0f} s on 2 free cores; this call took {wall:.0f} s wall (machine load included)")
     if a["n"] > c["n"]:
         print(f"  stored: {a['cpu']:.0f} CPU s over all {a['n']} samples (~{a['cpu'] / 2:.0f} s on 2 free cores)")
-    print("\nper (P0, phi_g): average curve of the samples; errors = bootstrap over samples (GroupAnalysis)")
+    print("\nper (P0, phi_g): average curve of the samples; +- = std of the bootstrap over samples (GroupAnalysis), "
+          "[..] = its 95 % percentile interval")
     for g in groups:
         pj = [r["phi_j"] for r in rows if r["p0"] == g["p0"] and r["phi_g"] == g["phi_g"]]
         print(f"  P0 = {g['p0']:<5g} phi_g = {g['phi_g']:<5g} n = {g['n_samples']}  phi_j = {np.mean(pj):.4f}  "
-              f"nu = {g['nu']:.2f} +- {g['nu_err']:.2f}  eps_Y = {g['eps_Y']:.3f} +- {g['eps_Y_err']:.3f}  "
+              f"nu = {g['nu']:.2f} +- {g['nu_err']:.2f} [{g.get('nu_lo95', math.nan):.2f}, "
+              f"{g.get('nu_hi95', math.nan):.2f}]  eps_Y = {g['eps_Y']:.3f} +- {g['eps_Y_err']:.3f}  "
               f"sigma_Y = {g['sigma_Y']:.3g} +- {g['sigma_Y_err']:.2g}  eps_b = {g['eps_b']:.3f} +- "
               f"{g['eps_b_err']:.3f}")
         for k in ("nu_message", "nu_err_message", "yield_message", "eps_Y_err_message"):
@@ -317,19 +376,27 @@ def plot_ensemble(groups, p: dict, out: Path) -> Path:
     an = ax[1, 1]
     for j, p0 in enumerate(p0s):
         gs = sorted((g for g in groups if g["p0"] == p0), key=lambda g: g["phi_g"])
-        x = np.array([g["phi_g"] for g in gs]) + (j - 0.5) * 0.002
+        col, dx = ("C3" if p0 < 1 else "C0"), (j - 0.5) * 0.003
+        x = np.array([g["phi_g"] for g in gs]) + dx
         y = np.array([g["nu"] for g in gs], float)
-        e = np.array([g["nu_err"] for g in gs], float)
-        an.errorbar(x, y, yerr=np.where(np.isfinite(e), e, 0), fmt="o-" if p0 < 1 else "s--", capsize=4,
-                    color="C3" if p0 < 1 else "C0", label=f"$P_0$ = {p0:g}")
-        for xi, yi, g in zip(x, y, gs):
+        lo = np.array([g.get("nu_lo95", math.nan) for g in gs], float)
+        hi = np.array([g.get("nu_hi95", math.nan) for g in gs], float)
+        yerr = np.vstack([np.where(np.isfinite(lo), y - lo, 0), np.where(np.isfinite(hi), hi - y, 0)])
+        an.errorbar(x, y, yerr=np.clip(yerr, 0, None), fmt="o-" if p0 < 1 else "s--", capsize=4, ms=7, color=col,
+                    label=f"$P_0$ = {p0:g}: $\\nu$ of the average curve (bootstrap 95 %)")
+        for xi, g in zip(x, gs):
+            v = np.asarray(g.get("nu_single", []), float)
+            v = v[np.isfinite(v) & (v > 0)]
+            an.plot(np.full(v.size, xi + 0.0012), v, ".", ms=4, color=col, alpha=0.5)
+        for xi, yi in zip(x, y):
             if not np.isfinite(yi):
-                an.annotate("fit failed", (xi, 1.0), fontsize=7, color="C3" if p0 < 1 else "C0")
+                an.annotate("fit failed", (xi, 1.0), fontsize=7, color=col)
+    an.plot([], [], ".", color="gray", label="single samples")
     an.axhline(1.0, color="k", lw=0.8, ls=":")
-    an.text(0.02, 0.5, "$\\nu$ = 1: linear", transform=an.get_yaxis_transform(), fontsize=8, va="bottom")
-    an.set(xlabel="$\\varphi_g$ (swap-MC annealing)", ylabel="$\\nu$ (bootstrap error over samples)",
+    an.set_yscale("log")
+    an.set(xlabel="$\\varphi_g$ (swap-MC annealing)", ylabel="$\\nu$ ($\\nu$ = 1: linear)",
            title="hardening ($\\nu$ > 1) near jamming only", xticks=phis)
-    an.legend(fontsize=8)
+    an.legend(fontsize=7)
     png = out / "quickstart.png"
     fig.savefig(png, dpi=120)
     plt.close(fig)

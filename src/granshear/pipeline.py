@@ -228,6 +228,10 @@ def estimate_sample_seconds(task: dict) -> float:
     phi_from = t["phi_start"] if t["phi_g"] is None else t["phi_g"]
     n_min = max(0.0, 0.655 - phi_from) / t["dphi0"] + 60 + (0.03 * min(1.0, t["p0"] / 10) ** 0.5) / t["dphi_p"]
     quench = n_min * 0.06 * scale
+    # NOTE: with max_step (adaptive steps) the same formula at the fine step `step` is used: near
+    # jamming it is what they cost (N = 128, P0 = 1e-2, step 1e-4, max_step 2e-3, measured: an
+    # event every ~4e-4 of strain, 101 accepted rows and 123 minimisations to eps = 0.0124, i.e.
+    # most of the fine path); over-compressed states save more (issue 15: <= 1/3 at P ~ 7)
     per_step = 0.6 if t["p0"] < 1 else 0.07
     aqs = (t["max_strain"] / t["step"]) * per_step * scale * (1e-3 / t["step"]) ** -0.3
     return swap + quench + aqs
