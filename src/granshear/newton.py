@@ -71,7 +71,7 @@ class ContactModel:
         self.T = x[self.i] - x[self.j] - vec[k]          # lattice translations, fixed from now on
         self._xref = x.copy()
 
-    def evaluate(self, x, hessian_rows=None):
+    def evaluate(self, x):
         """(U, F (N, d), contacts) at positions ``x``; contacts = overlapping pairs only."""
         x = np.asarray(x, float)
         if self._xref is None or np.max(np.abs(x - self._xref)) > 0.5 * self.skin:
@@ -122,7 +122,7 @@ class BondModel(ContactModel):
         self.dij = 0.5 * (self.dia[self.i] + self.dia[self.j])
         self._inv = np.linalg.inv(self.cell)
 
-    def evaluate(self, x, hessian_rows=None):
+    def evaluate(self, x):
         x = np.asarray(x, float)
         self.evaluations += 1
         r = x[self.i] - x[self.j]
@@ -316,13 +316,10 @@ def newton_minimize(model: ContactModel, x0, ftol: float, max_iter: int = 60, ma
     ``max_factorizations`` factorisations (each costs ~2000 FIRE iterations at N = 1000 here).
     ``precond``: (anchor, factorisation) from an earlier call (`NewtonOutcome.precond`, e.g. the
     last minimum's), used as CG preconditioner while that anchor stays a non-rattler.
-    NOTE (measured near jamming, N = 256, P0 = 1e-2): rattlers touching the network under
-    compression are unstable tangentially (V'/r < 0, |V'/r| ~ 1e-3), so the exact Hessian of all
-    touching particles needs lam ~ 1e-4..1e-3 and stalls; stepping rattlers and network in turn
-    limit-cycles (the network moves into the room a rattler just left). Gauss-Newton on the
-    rattler contacts is positive semi-definite, moves rattlers and network together, and a
-    rattler can always reach zero energy (a zero-residual problem). A factorisation costs
-    ~2000 FIRE iterations at N = 1000 here; CG with the lagged one costs a few matrix products."""
+    NOTE (measured, N = 256, P0 = 1e-2): rattlers touching the network under compression are
+    tangentially unstable (V'/r < 0, ~1e-3): the exact Hessian of all touching particles needs
+    lam ~ 1e-4..1e-3 and stalls; rattler and network steps in turn limit-cycle. Gauss-Newton on
+    rattler contacts is PSD, moves them with the network, and a rattler can reach zero energy."""
     x = np.array(x0, float)
     d, n = model.d, model.n
     ev0 = model.evaluations
