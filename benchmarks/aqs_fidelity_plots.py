@@ -204,7 +204,8 @@ def markdown_table(rows, rec, cost1000=None) -> str:
         if x["variant"] is None:
             out.append(f"| {x['p0']:g} | {x['observable']} | — ({x['note']}) | | | |")
         else:
-            out.append(f"| {x['p0']:g} | {x['observable']} | {x['variant']} | {x['cost_ratio_seconds']:.2g} "
+            at = "" if len(x["phi_g"]) > 1 else f" (defined at φg = {x['phi_g'][0]:g} only)"
+            out.append(f"| {x['p0']:g} | {x['observable']}{at} | {x['variant']} | {x['cost_ratio_seconds']:.2g} "
                        f"({x['cost_ratio_evaluations']:.2g}) | {x['strain_range']:g} | "
                        f"{', '.join(v for v in x['passing'] if v != x['variant'])} |")
     if cost1000:

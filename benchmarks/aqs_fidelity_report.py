@@ -210,7 +210,9 @@ def compare(p0, phi_g, data, variants, n, planned):
                        if np.isfinite(uv - ur).any() else math.nan)
         else:
             row.update(unjam_strain_median=math.nan, rejam_strain_median=math.nan, n_unjammed=0)
-        div = np.array([M.divergence_strain((r["strain"], r["stress"]), (w["strain"], w["stress"]))
+        # NOTE: rtol 1e-3 of max|sigma_ref|: a looser tolerance moves sigma by ~1e-6 relative on
+        # the same minimum; another minimum (a plastic event taken differently) by far more
+        div = np.array([M.divergence_strain((r["strain"], r["stress"]), (w["strain"], w["stress"]), rtol=1e-3)
                         for r, w in zip(R, V)])
         row.update(divergence_strain_median=float(np.nanmedian(div)) if np.isfinite(div).any() else math.nan,
                    n_diverged=int(np.isfinite(div).sum()),
@@ -236,22 +238,40 @@ def verdicts(row) -> dict:
     return out
 
 
+def _ref_value(r, obs):
+    if obs == "curve":
+        return r["curve_error_over_sem"]
+    if obs == "pressure":
+        return r["pressure_error_over_sem"]
+    if obs == "unjam":
+        return r.get("ref_unjam_strain_median", math.nan)
+    return r.get(f"ref_{obs}", math.nan)
+
+
 def recommend(rows) -> list:
     """For each P0 and observable: the cheapest variant (mean wall-time ratio to the reference on
-    the same range, over phi_g) within one standard error of the reference at every phi_g."""
+    the same range, over phi_g) within one standard error of the reference at every phi_g where
+    the reference defines it, among the variants compared over the reference's whole range."""
     out = []
     for p0 in sorted({r["p0"] for r in rows}):
         rs = [r for r in rows if r["p0"] == p0 and "within_1se" in r]
+        # only variants compared over the whole range the reference reached (the shorter-range
+        # "fine" group is reported in the table, not ranked against longer comparisons)
+        e_ref = min([r["strain_range"] for r in rs if r["is_reference"]] or [0.0])
+        rs = [r for r in rs if r["strain_range"] >= e_ref - 1e-9]
         names = sorted({r["variant"] for r in rs})
         for obs in OBSERVABLES:
             ok = []
+            # the phi_g where the observable is defined for the reference (at some phi_g it may
+            # not be: e.g. no stress drop in some curve within the range)
+            pg_def = {r["phi_g"] for r in rs if r["is_reference"] and np.isfinite(_ref_value(r, obs))}
             for nm in names:
-                g = [r for r in rs if r["variant"] == nm]
+                g = [r for r in rs if r["variant"] == nm and r["phi_g"] in pg_def]
                 vs = [r["within_1se"][obs] for r in g]
-                if vs and all(x is True for x in vs):
+                if vs and len(g) == len(pg_def) and all(x is True for x in vs):
                     ok.append((float(np.mean([r["cost_ratio_seconds"] for r in g])), nm, g))
             defined = any(r["within_1se"][obs] is not None for r in rs)
-            if not defined:
+            if not defined or not pg_def:
                 out.append(dict(p0=p0, observable=obs, variant=None, note="not defined in the range reached"))
                 continue
             ok.sort()
@@ -259,7 +279,7 @@ def recommend(rows) -> list:
                 out.append(dict(p0=p0, observable=obs, variant=None, note="no variant within 1 SE at every phi_g"))
                 continue
             s, nm, g = ok[0]
-            out.append(dict(p0=p0, observable=obs, variant=nm,
+            out.append(dict(p0=p0, observable=obs, variant=nm, phi_g=sorted(pg_def),
                             seconds_per_strain=float(np.mean([r["seconds_per_strain"] for r in g])),
                             cost_ratio_seconds=s,
                             cost_ratio_iterations=float(np.mean([r["cost_ratio_iterations"] for r in g])),
