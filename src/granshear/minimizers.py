@@ -44,7 +44,10 @@ class NewtonParams(FireParams):
     particle per Newton step (in mean diameters); newton_skin: Verlet skin of the contact model;
     newton_close: a predictor + Newton that stops below this mean force hands its state to FIRE
     (above it, FIRE restarts from the start state); newton_max_factorizations: sparse
-    factorisations allowed per Newton phase (the dominant cost at N = 1000).
+    factorisations allowed per Newton phase (the dominant cost at N = 1000); newton_unjammed:
+    Gauss-Newton to zero energy in unjammed states. NOTE: off by default: unjammed minima are
+    degenerate and the minimiser's choice among them is part of the protocol -- measured, the
+    N = 256 quench reached phi_j = 0.6515 with it against FIRE's 0.6443 from the same start.
     The result is accepted only when LAMMPS' own forces meet the paper's rule (mean residual
     force per particle < tol); otherwise FIRE finishes (and says so in the message).
     """
@@ -56,6 +59,7 @@ class NewtonParams(FireParams):
     newton_skin: float = 0.1
     newton_close: float = 1e-9
     newton_max_factorizations: int = 10
+    newton_unjammed: bool = False
 
     def validate(self):
         super().validate()
@@ -162,6 +166,10 @@ def _predictor_bonds(session: LammpsSession, x, cell):
     return last["pairs"] if float(np.max(np.abs(dx))) < 1e-6 else None
 
 
+class _Unjammed(Exception):
+    """The last minimum was unjammed and newton_unjammed is off: FIRE's route."""
+
+
 def _recentred(x, x0, cell):
     """``x`` translated so that the mean displacement from ``x0`` (minimum images: the
     positions may be wrapped differently) is zero: FIRE conserves the centre of mass."""
@@ -232,6 +240,7 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
         nonlocal ev, it
         out = run_newton(m, x, ftol=0.5 * p.tol, max_iter=p.newton_maxiter, max_move=p.newton_max_move,
                          lam0=p.newton_lam0, max_factorizations=p.newton_max_factorizations,
+                         unjammed_gn=p.newton_unjammed,
                          precond=getattr(session, "_newton_precond", None))
         if getattr(out, "precond", None) is not None:
             session._newton_precond = out.precond
@@ -246,8 +255,10 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
             if len(bonds):
                 ob = newton(nw.BondModel(session.diameters, cell, bonds, k_v=session.k_v), x0)
                 how = f"from the linear-response predictor ({ob.iterations} bonded Newton iterations)"
-            else:   # the last minimum was unjammed: (Gauss-)Newton from the start state
+            elif p.newton_unjammed:   # the last minimum was unjammed: Gauss-Newton from the start state
                 ob, how = nw.NewtonOutcome(x0, True, 0, 0, 0, "", 0.0, 0.0), "from the start (last minimum unjammed)"
+            else:
+                raise _Unjammed()
             m = model()
             out = newton(m, ob.x)
             if out.converged:
@@ -265,6 +276,8 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
                 r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
                 return _combined(r2, it, ev, t0, notes, "FIRE finishes from the Newton state", session, model(),
                                  cell)
+        except _Unjammed:
+            pass
         except Exception as exc:  # the model must never take the run down
             notes.append(f"predictor raised {type(exc).__name__}: {exc}")
         # NOTE: far from converged (a plastic event or unjamming): the paper's FIRE from the start
