@@ -155,15 +155,16 @@ def test_a_resume_that_is_not_the_same_run_is_refused(tmp_path, start):
 @pytest.mark.slow
 def test_quickstart_killed_and_rerun_is_the_same_curve(tmp_path):
     """The issue's reproduction, smaller: the quickstart (N = 48 here) killed after its step-50
-    checkpoint and rerun with the same --out gives the uninterrupted curve bit for bit."""
-    args = ["--preset", "one", "--set", "n=48", "--set", "sweeps=300", "--set", "max_strain=0.07", "--set", "step=1e-3"]
+    checkpoint (at step 53 of 55) and rerun with the same --out gives the uninterrupted curve bit for
+    bit."""
+    args = ["--preset", "one", "--set", "n=48", "--set", "sweeps=300", "--set", "max_strain=0.055", "--set", "step=1e-3"]
     script = ROOT / "workflows" / "quickstart.py"
     env = dict(os.environ, MPLBACKEND="Agg")
     a = subprocess.run([sys.executable, str(script), *args, "--out", str(tmp_path / "A")], capture_output=True,
                        text=True, timeout=600, env=env)
     assert a.returncode == 0, a.stderr[-2000:]
     killer = ("import runpy, sys, os, signal; import granshear.shear.runner as r; o = r.shear_step\n"
-              "def s(*a, **k):\n    st = o(*a, **k)\n    if st.index == 60: os.kill(os.getpid(), signal.SIGKILL)\n"
+              "def s(*a, **k):\n    st = o(*a, **k)\n    if st.index == 53: os.kill(os.getpid(), signal.SIGKILL)\n"
               "    return st\nr.shear_step = s\nsys.argv = sys.argv[1:]\n"
               "runpy.run_path(sys.argv[0], run_name='__main__')\n")
     b = subprocess.run([sys.executable, "-c", killer, str(script), *args, "--out", str(tmp_path / "B")],
@@ -173,7 +174,7 @@ def test_quickstart_killed_and_rerun_is_the_same_curve(tmp_path):
                         text=True, timeout=600, env=env)
     assert b2.returncode == 0, b2.stderr[-2000:]
     la, lb = (_aqs_log(tmp_path / x) for x in ("A", "B"))
-    assert len(la["strain"]) == 71
+    assert len(la["strain"]) == 56
     for col in ("strain", "stress", "pressure", "energy", "iterations", "z"):
         np.testing.assert_array_equal(la[col], lb[col], err_msg=col)
 
