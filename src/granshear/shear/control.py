@@ -144,7 +144,7 @@ class AdaptiveSteps(StepController):
     name = "adaptive"
     columns = ("fine_index", "trials", "trial_iterations", "event")
 
-    def __init__(self, step: float, max_step: float, grow_after: int = 2, stress_drop: float = 1e-4,
+    def __init__(self, step: float, max_step: float, grow_after: int = 1, stress_drop: float = 1e-4,
                  stress_atol: float = 1e-8, work_rtol: float = 1e-2, work_atol: float = 1e-10,
                  e_jam: float = 1e-13):
         self.step = check_step(step)

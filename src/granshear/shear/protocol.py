@@ -53,7 +53,7 @@ class ShearProtocol:
     snapshot_strains: Sequence[float] = ()
     snapshot_every: Optional[int] = None
     max_step: Optional[float] = None
-    grow_after: int = 2
+    grow_after: int = 1
     stress_drop: float = 1e-4
     stress_atol: float = 1e-8
     work_rtol: float = 1e-2
