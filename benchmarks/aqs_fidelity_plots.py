@@ -209,11 +209,14 @@ def markdown_table(rows, rec, cost1000=None) -> str:
                        f"({x['cost_ratio_evaluations']:.2g}) | {x['strain_range']:g} | "
                        f"{', '.join(v for v in x['passing'] if v != x['variant'])} |")
     if cost1000:
-        out += ["", "Cost at N = 1000 (one state, φg = 0.62, ε from 0 to the range shown):", "",
-                "| P0 | variant | range | s / step | s / unit strain | minimisations / strain | iterations / strain | "
-                "P at the end |", "|---|---|---|---|---|---|---|---|"]
+        out += ["", "Cost at N = 1000 (one state: the random-start quenched packing at P0 = 1e-2 of the minimiser "
+                "benchmark, runs/minimisers_cache; ε from 0 to the range shown, at least one step; wall time on the "
+                "loaded machine):", "",
+                "| P0 | variant | range | s / minimisation | s / unit strain (ratio) | minimisations / strain | "
+                "force evaluations / strain (ratio) | P at the end |", "|---|---|---|---|---|---|---|---|"]
         for r in cost1000:
             out.append(f"| {r['p0']:g} | {r['variant']} | {r['strain']:g} | {_fmt(r.get('seconds_per_step'))} | "
-                       f"{_fmt(r.get('seconds_per_strain'))} | {_fmt(r.get('minimizations_per_strain'))} | "
-                       f"{_fmt(r.get('iterations_per_strain'))} | {_fmt(r.get('pressure_end'))} |")
+                       f"{_fmt(r.get('seconds_per_strain'))} ({_fmt(r.get('cost_ratio_seconds'), digits=2)}) | "
+                       f"{_fmt(r.get('minimizations_per_strain'))} | {_fmt(r.get('evaluations_per_strain'))} "
+                       f"({_fmt(r.get('cost_ratio_evaluations'), digits=2)}) | {_fmt(r.get('pressure_end'))} |")
     return "\n".join(out) + "\n"

@@ -289,6 +289,36 @@ def recommend(rows) -> list:
     return out
 
 
+def cost_n1000(where: Path) -> list:
+    """The N = 1000 cost column from the stores there (finished runs only; seg0 complete)."""
+    from granshear.store import Store
+
+    rows = []
+    ref = None
+    for v in B.active_variants(verbose=False):
+        for path in sorted(where.glob(f"P*_{v['name']}.h5")):
+            try:
+                done = Store(path, create=False).run_attrs("seg0").get("complete")
+            except (OSError, KeyError, ValueError):
+                done = False
+            c = load_curve(path) if done else None
+            if c is None:
+                continue
+            e = float(c["strain"][-1])
+            k = _cost([c], e)
+            row = dict(p0=float(path.stem.split("_")[0][1:]), n=1000, variant=v["name"], strain=e,
+                       seconds_per_step=float(np.sum(c["wall_time"][1:]) / max(np.sum(c["trials"][1:]), 1)),
+                       pressure_end=float(c["pressure"][-1]), **k)
+            if v["name"] == B.REFERENCE:
+                ref = row
+            rows.append(row)
+    for r in rows:
+        if ref is not None:
+            r["cost_ratio_seconds"] = r["seconds_per_strain"] / ref["seconds_per_strain"]
+            r["cost_ratio_evaluations"] = r["evaluations_per_strain"] / ref["evaluations_per_strain"]
+    return rows
+
+
 def analyse(args):
     out = Path(args.out)
     p = json.loads((out / "params.json").read_text())
@@ -308,12 +338,12 @@ def analyse(args):
             curves_all[(p0, pg)] = data
             rows += compare(p0, pg, data, variants, p["n"], planned)
     rec = recommend(rows)
-    c1000 = out / "n1000" / "cost1000.json"
+    c1000 = cost_n1000(out / "n1000")
     doc = dict(description="AQS fidelity atlas (issue 15): every variant against the reference (step 1e-4, "
                            "tol 1e-11, FIRE) on the same states; see docs/aqs_fidelity.md",
                reference=B.REFERENCE, params=p, generated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                rows=rows, recommendation=rec,
-               cost_n1000=json.loads(c1000.read_text()) if c1000.exists() else None)
+               cost_n1000=c1000 or None)
     Path(args.json).write_text(json.dumps(doc, indent=1, default=float))
     data_dir = Path(args.data)
     data_dir.mkdir(parents=True, exist_ok=True)
