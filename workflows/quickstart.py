@@ -36,11 +36,15 @@ from pathlib import Path
 import numpy as np
 
 # NOTE (issue 17): the ensemble preset is sized by measured CPU seconds per sample (N = 128,
-# loaded 2-core VM, README "Quick start"): swap MC 1e5 sweeps at 0.60 / 2.5e5 at 0.62 (>= 3
-# tau_alpha per sample with tau_alpha ~ 1.5e4 / 4-6e4 sweeps), dphi_p = 1e-4 (the quench
-# bisects onto P0 to 2 % anyway; fig3's presets use the same), adaptive AQS steps 1e-4 .. 2e-3.
+# loaded 2-core VM; README "Quick start"). Swap MC: tau_alpha measured from F_s at N = 128 over
+# 16 chains was 1.1-1.8e4 sweeps at phi_g = 0.60 and 2.5-5.4e4 at 0.62, so 8e4 / 2e5 production
+# sweeps cover >= 3 tau_alpha even for the slowest chain seen (1.5e5 left one at 2.8). Quench:
+# dphi0 = 1e-3 gave phi_j within 6e-4 (mostly < 1e-4) of dphi0 = 1e-4 from the same 8 states at a
+# third of the cost, far below the spread between samples (0.665-0.681); dphi_p = 1e-4 as fig3's
+# presets (the quench bisects onto P0 to 2 % anyway). AQS: fixed steps of 1e-3; adaptive steps
+# (1e-4 .. 2e-3) cost more here: near jamming an event comes every ~4e-4 of strain at N = 128.
 PRESETS = {
-    "small": dict(n=128, d=3, phi_g=[0.60, 0.62], sweeps=[60000, 150000], swap_window=0.2, p0=[1e-2, 10.0],
+    "small": dict(n=128, d=3, phi_g=[0.60, 0.62], sweeps=[80000, 200000], swap_window=0.2, p0=[1e-2, 10.0],
                   samples=4, max_strain=0.25, step=1e-3, max_step=0.0, dphi0=1e-3, dphi_min=1e-6, dphi_p=1e-4,
                   tol=1e-11, eps_min=1e-2, x=0.9, c=0.98, min_tau=3.0),
     # NOTE: one sample is noisy (single curves have stress drops); the ensemble presets average.
