@@ -126,8 +126,8 @@ def test_quickstart_ensemble_tiny(tmp_path):
     finally:
         sys.path.pop(0)
     args = ["--serial", "--out", str(tmp_path / "qs"), "--set", "n=32", "--set", "phi_g=[0.5]", "--set",
-            "sweeps=[400]", "--set", "samples=2", "--set", "p0=[1e-2, 1.0]", "--set", "max_strain=0.01", "--set", "step=2e-3", "--set",
-            "dphi0=1e-3", "--set", "dphi_min=1e-5", "--set", "dphi_p=1e-3"]
+            "sweeps=[400]", "--set", "samples=2", "--set", "p0=[1e-2, 1.0]", "--set", "max_strain=0.01",
+            "--set", "step=2e-3", "--set", "dphi0=1e-3", "--set", "dphi_min=1e-5", "--set", "dphi_p=1e-3"]
     assert quickstart.main(args) == 0
     s = json.loads((tmp_path / "qs" / "summary.json").read_text())
     assert len(s["samples"]) == 4 and {(g["p0"], g["phi_g"]) for g in s["groups"]} == {(1e-2, 0.5), (1.0, 0.5)}

@@ -11,10 +11,10 @@ the single-sample breaking points, errors by bootstrap over the samples
 through Dask (LocalCluster on all cores; --workers, --scheduler, --serial as the scenes); the
 P0 = 1e-2 and P0 = 10 samples of one (phi_g, seed) start from the same swap-MC state.
 
-Presets: ``small`` (default; ensemble, ~5 min on 2 cores), ``one`` (one N = 128 sample through
-the whole pipeline, with the EFT breaking point at its nu; one sample is all plastic drops, so
-its nu means little) and ``paper`` (one N = 8000 sample with the paper's steps; the estimate
-says why it belongs on a cluster; workflows/fig3_yielding.py --preset paper is the ensemble).
+Presets: ``small`` (default; the ensemble: 722 CPU s measured, ~6.5 min on 2 free cores),
+``one`` (one N = 128 sample through the whole pipeline, with the EFT breaking point at its nu;
+one sample is all plastic drops, so its nu means little) and ``paper`` (one N = 8000 sample
+with the paper's steps; the estimate says why it belongs on a cluster; workflows/fig3_yielding.py --preset paper is the ensemble).
 Override any parameter with --set KEY=VALUE (TOML syntax) or --config FILE.toml; they are stored
 with the results (params.json) and a changed parameter under the same --out is refused. Killed
 and restarted with the same --out, finished samples are reused and unfinished ones resume.
@@ -375,7 +375,8 @@ def plot_ensemble(groups, p: dict, out: Path) -> Path:
               title=f"$P_0$ = {p0:g} ({'near jamming' if p0 < 1 else 'over-compressed'}), N = {p['n']}")
         a.legend(fontsize=8, loc="upper left")
     al = ax[1, 0]
-    al.set(xlabel="$\\epsilon$", ylabel="$\\sigma$", title="$\\sigma \\sim \\epsilon^\\nu$ (dashed: fits, SM S6 window)")
+    al.set(xlabel="$\\epsilon$", ylabel="$\\sigma$",
+           title="$\\sigma \\sim \\epsilon^\\nu$ (dashed: fits, SM S6 window)")
     al.legend(fontsize=7)
     an = ax[1, 1]
     for j, p0 in enumerate(p0s):
