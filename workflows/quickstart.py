@@ -14,7 +14,8 @@ P0 = 1e-2 and P0 = 10 samples of one (phi_g, seed) start from the same swap-MC s
 Presets: ``small`` (default; the ensemble: 722 CPU s measured, ~6.5 min on 2 free cores),
 ``one`` (one N = 128 sample through the whole pipeline, with the EFT breaking point at its nu;
 one sample is all plastic drops, so its nu means little) and ``paper`` (one N = 8000 sample
-with the paper's steps; the estimate says why it belongs on a cluster; workflows/fig3_yielding.py --preset paper is the ensemble).
+with the paper's steps; the estimate says why it belongs on a cluster;
+workflows/fig3_yielding.py --preset paper is the ensemble).
 Override any parameter with --set KEY=VALUE (TOML syntax) or --config FILE.toml; they are stored
 with the results (params.json) and a changed parameter under the same --out is refused. Killed
 and restarted with the same --out, finished samples are reused and unfinished ones resume.
