@@ -86,6 +86,12 @@ def test_killed_adaptive_run_resumes_bit_for_bit(runs, tmp_path):
         np.testing.assert_array_equal(res.log[col], ref.log[col], err_msg=col)
     with pytest.raises(ValueError, match="controller"):                 # other thresholds: another run
         shear.aqs(p, 0.03, 1e-4, max_step=2e-3, stress_drop=1e-2, store=st, run="a", flush_every=10)
+    with pytest.raises(ValueError, match="controller"):                 # fixed steps: another run
+        shear.aqs(p, 0.03, 1e-4, store=st, run="a", flush_every=10)
+    fixed = Store(tmp_path / "f.h5")                                    # and the other way round
+    shear.aqs(p, 2e-3, 1e-4, store=fixed, run="f", flush_every=10)
+    with pytest.raises(ValueError, match="controller"):
+        shear.aqs(p, 2e-3, 1e-4, max_step=1e-3, store=fixed, run="f", flush_every=10)
 
 
 @pytest.mark.parametrize("kw,match", [

@@ -84,8 +84,10 @@ def jsonable(x):
 
 
 #: run parameters added after runs were first stored: a stored run that lacks one was made
-#: before it existed and is compared without it (so that it still resumes)
-ADDED_LATER = ("checkpoint_every", "controller")
+#: before it existed and is compared without it (so that it still resumes). NOTE: "controller"
+#: is not one of them: fixed-step runs never store it, adaptive ones always do, so a fixed-step
+#: run is never resumed as an adaptive one (or the other way round)
+ADDED_LATER = ("checkpoint_every",)
 #: stored parameters that belong to the run and are not compared: a resumed run keeps its own
 #: (the checkpoint interval decides where its LAMMPS instance restarts, so it must not change)
 RUN_PROPERTIES = ("checkpoint_every",)
