@@ -455,3 +455,18 @@ def test_ensemble_refuses_a_stored_sample_of_another_task(tmp_path):
     assert again[0]["skipped"] and again[0]["pressure"] == first[0]["pressure"]
     with pytest.raises(ValueError, match=r"differ: \['seed'\]"):
         run_ensemble(quench_task, [dict(tasks[0], seed=3)], tmp_path, serial=True, progress=False)
+
+
+def test_ensemble_reuse_ignores_where_the_preparation_was_read_from(tmp_path):
+    """fig3 points only unfinished samples at the shared swap-MC preparation (task key 'prep'):
+    rerunning a finished scene asks for the same samples without it and must reuse them (it was
+    refused with "differ: ['prep']"); any other key still differs."""
+    from granshear.ensemble import _check_task
+
+    st = Store(tmp_path / "s.h5")
+    st.create_run("sample", "sample", {"n": 16})
+    st.set_run_attrs("sample", task={"n": 16, "seed": 0, "prep": "/x/prep/prep_phig0.6_s0.h5"})
+    _check_task(tmp_path / "s.h5", "sample", {"key": "s", "n": 16, "seed": 0})
+    _check_task(tmp_path / "s.h5", "sample", {"key": "s", "n": 16, "seed": 0, "prep": None})
+    with pytest.raises(ValueError, match=r"differ: \['seed'\]"):
+        _check_task(tmp_path / "s.h5", "sample", {"key": "s", "n": 16, "seed": 1})

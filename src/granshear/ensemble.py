@@ -74,9 +74,12 @@ def _check_task(path: Path, run_name: str, task: dict):
 
     st = Store(path, create=False)
     a = st.run_attrs(run_name)
-    want = {k: v for k, v in task.items() if k != "key"}
+    # NOTE: "prep" only says where a shared swap-MC preparation was read from (fig3 points only
+    # unfinished samples at it); the chain itself is checked stage by stage by the sample task
+    want = {k: v for k, v in task.items() if k not in ("key", "prep")}
     if "task" in a:
-        old, new = a["task"], json.loads(json.dumps(to_jsonable(want), sort_keys=True))
+        old = {k: v for k, v in a["task"].items() if k != "prep"}
+        new = json.loads(json.dumps(to_jsonable(want), sort_keys=True))
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
         if diff:
             raise ValueError(f"{path}: sample '{task['key']}' was made for another task (differ: {diff}; stored "
