@@ -290,6 +290,12 @@ def _cached_state(out: Path, p0: float):
     return path
 
 
+def _range_1000(args, v):
+    """Strain range of the N = 1000 cost run of variant v: at least one step (and, for the
+    adaptive controller, at least max_step: it refuses a path shorter than that)."""
+    return max(args.strain_1000, v["step"], v.get("max_step") or 0.0)
+
+
 def cmd_cost1000(args, client=None):
     """Cost column at N = 1000: one state, every variant over eps 0 .. max(strain_1000, step) (fixed-step
     runs; the first steps, where the packing unjams near P0 = 1e-2). The state: the cached
@@ -308,13 +314,13 @@ def cmd_cost1000(args, client=None):
                      path=str(out / "state_phig0.62_s0.h5"))
             print("state", _run_all(state_task, [t], client)[0], flush=True)
             state, source = Path(t["path"]), f"swap MC phi_g = 0.62, {args.sweeps_1000} sweeps, quench"
-        tasks = [dict(key=f"n1000_P{p0:g}_{v['name']}", p0=p0, variant=v, levels=[max(args.strain_1000, v["step"])],
+        tasks = [dict(key=f"n1000_P{p0:g}_{v['name']}", p0=p0, variant=v, levels=[_range_1000(args, v)],
                       k_v=DEFAULTS["k_v"], state=str(state), path=str(out / f"P{p0:g}_{v['name']}.h5"))
                  for v in active_variants(verbose=False)]
         for v, r in zip(active_variants(verbose=False), _run_all(shear_task, tasks, client)):
             path = out / f"P{p0:g}_{v['name']}.h5"
             lg = Store(path, create=False).read_log("seg0") if not r.get("failed") else None
-            row = dict(p0=p0, n=1000, variant=v["name"], strain=max(args.strain_1000, v["step"]), failed=r.get("failed"),
+            row = dict(p0=p0, n=1000, variant=v["name"], strain=_range_1000(args, v), failed=r.get("failed"),
                        state=source)
             if lg is not None:
                 e = float(lg["strain"][-1] - lg["strain"][0])
