@@ -262,11 +262,9 @@ def cmd_run(args):
                   f"{time.perf_counter() - t1:.0f} s ({time.perf_counter() - t0:.0f} s in all); failed: {bad}",
                   flush=True)
     finally:
-        if client is not None:
-            cluster = getattr(client, "cluster", None)
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        from granshear.ensemble import close_client
+
+        close_client(client)
 
 
 def _cached_state(out: Path, p0: float):

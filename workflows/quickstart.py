@@ -141,11 +141,9 @@ def run_ensemble_mode(p: dict, out: Path, args, tasks: list) -> int:
         print(f"AQS: {len(tasks)} samples ({sum(1 for t in tasks if prep_key(t) in todo)} to run or resume)")
         summaries = run(sample_task, tasks, out / "samples")
     finally:
-        if client is not None:
-            cluster = getattr(client, "cluster", None)
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        from granshear.ensemble import close_client
+
+        close_client(client)
     wall = time.perf_counter() - t0
     rows = sample_rows(tasks, summaries, out)
     groups = analyse(tasks, out, p)

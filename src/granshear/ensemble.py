@@ -21,7 +21,7 @@ from typing import Callable, Optional, Sequence
 
 from .provenance import to_jsonable
 
-__all__ = ["make_client", "run_ensemble", "quench_task", "sample_is_complete"]
+__all__ = ["make_client", "close_client", "run_ensemble", "quench_task", "sample_is_complete"]
 
 
 def make_client(scheduler: Optional[str] = None, n_workers: Optional[int] = None, jobqueue: Optional[str] = None,
@@ -156,11 +156,18 @@ def run_ensemble(fn: Callable[[dict, Path], dict], tasks: Sequence[dict], out_di
             results[futs[f]] = f.result()
     finally:
         if own:
-            cluster = getattr(client, "cluster", None)
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            close_client(client)
     return results
+
+
+def close_client(client):
+    """Close a client made by `make_client` and its cluster (a LocalCluster or a jobqueue one)."""
+    if client is None:
+        return
+    cluster = getattr(client, "cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def quench_task(task: dict, path: Path) -> dict:
