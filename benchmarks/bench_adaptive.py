@@ -55,8 +55,8 @@ def main(argv):
             events=int(a.log["event"].sum()), drops=drops(a), unjam=unjam(a),
             max_rel_dev=float(np.max(np.abs(a.stress - f.stress[fi])) / smax))
     OUT.mkdir(exist_ok=True)
-    stem = OUT / f"bench_adaptive_N{n}_P{p0:g}"
-    stem.with_suffix(".json").write_text(json.dumps(out, indent=1))
+    stem = f"bench_adaptive_N{n}_P{p0:g}"
+    (OUT / f"{stem}.json").write_text(json.dumps(out, indent=1))
     import matplotlib
 
     matplotlib.use("Agg")
@@ -74,7 +74,7 @@ def main(argv):
     ax.set_title(f"N = {n}, P0 = {p0:g}, eps <= {emax:g}")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(stem.with_suffix(".png"), dpi=120)
+    fig.savefig(OUT / f"{stem}.png", dpi=120)
     print(json.dumps(out, indent=1))
 
 
