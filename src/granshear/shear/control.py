@@ -14,7 +14,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .path import check_step, strain_path
+from .path import check_step, leg_steps, strain_path
 
 __all__ = ["StepController", "FixedSteps"]
 
@@ -99,15 +99,9 @@ class FixedSteps(StepController):
 
 
 def _leg_ends(waypoints, step) -> list:
-    """Indices into ``strain_path(waypoints, step)`` of every waypoint (leg ends), as strain_path counts."""
-    import math
-
+    """Indices into ``strain_path(waypoints, step)`` of every waypoint (leg ends)."""
     w = [float(x) for x in waypoints]
-    ends, k = [0], 0
-    for a, b in zip(w[:-1], w[1:]):
-        k += max(1, int(math.ceil(abs(b - a) / step - 1e-9)))
-        ends.append(k)
-    return ends
+    return [0] + np.cumsum([leg_steps(a, b, step) for a, b in zip(w[:-1], w[1:])]).astype(int).tolist()
 
 
 class AdaptiveSteps(StepController):
@@ -232,10 +226,6 @@ class AdaptiveSteps(StepController):
                              f"not {self.name!r}")
         self.i, self.h, self.quiet = int(state["i"]), int(state["h"]), int(state["quiet"])
         self.bound = None if state.get("bound") is None else int(state["bound"])
-
-    @property
-    def expected_steps(self) -> Optional[int]:
-        return None
 
     def snapshot_labels(self, strains, every):
         if strains:

@@ -17,7 +17,7 @@ import numpy as np
 from ..lammps_runtime import LammpsSession
 from ..packing import Packing
 
-__all__ = ["total_strain", "strain_path", "apply_strain", "flips_of", "check_step"]
+__all__ = ["total_strain", "strain_path", "leg_steps", "apply_strain", "flips_of", "check_step"]
 
 
 def check_step(step, name: str = "step") -> float:
@@ -52,6 +52,11 @@ def flips_of(eps: float, lengths, tilt) -> int:
     return int(round((eps * lengths[1] - tilt[0]) / lengths[0]))
 
 
+def leg_steps(a: float, b: float, step: float) -> int:
+    """Number of equal steps of at most ``step`` from strain a to b (as `strain_path` takes them)."""
+    return max(1, int(math.ceil(abs(b - a) / step - 1e-9)))
+
+
 def strain_path(waypoints: Sequence[float], step: float) -> np.ndarray:
     """Strains visited from ``waypoints[0]`` through every waypoint in turn, in steps of at most
     ``step`` (equal steps on each leg; the waypoints themselves are hit exactly).
@@ -68,7 +73,7 @@ def strain_path(waypoints: Sequence[float], step: float) -> np.ndarray:
     for a, b in zip(w[:-1], w[1:]):
         if b == a:
             raise ValueError(f"consecutive strain waypoints are equal ({a}): nothing to do on that leg")
-        n = max(1, int(math.ceil(abs(b - a) / step - 1e-9)))
+        n = leg_steps(a, b, step)
         out.extend(a + (b - a) * k / n for k in range(1, n + 1))
     return np.array(out)
 

@@ -83,13 +83,11 @@ def jsonable(x):
     return json.loads(json.dumps(to_jsonable(x), sort_keys=True))
 
 
-#: run parameters added after runs were first stored: a stored run that lacks one was made
-#: before it existed and is compared without it (so that it still resumes). NOTE: "controller"
-#: is not one of them: fixed-step runs never store it, adaptive ones always do, so a fixed-step
-#: run is never resumed as an adaptive one (or the other way round)
-ADDED_LATER = ("checkpoint_every",)
 #: stored parameters that belong to the run and are not compared: a resumed run keeps its own
-#: (the checkpoint interval decides where its LAMMPS instance restarts, so it must not change)
+#: (the checkpoint interval decides where its LAMMPS instance restarts, so it must not change;
+#: runs stored before it existed lack it and resume with the caller's). NOTE: "controller" is
+#: compared: fixed-step runs never store it, adaptive ones always do, so a fixed-step run is
+#: never resumed as an adaptive one (or the other way round)
 RUN_PROPERTIES = ("checkpoint_every",)
 
 
@@ -117,8 +115,7 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
         raise FileExistsError(f"{st.path}: run '{run}' exists; pass resume=True to continue it or "
                               "overwrite=True to replace it")
     old = {k: v for k, v in attrs["params"].items() if k not in RUN_PROPERTIES}
-    new_cmp = {k: v for k, v in jsonable(run_params).items()
-               if k not in RUN_PROPERTIES and (k in old or k not in ADDED_LATER)}
+    new_cmp = {k: v for k, v in jsonable(run_params).items() if k not in RUN_PROPERTIES}
     if old != new_cmp:
         diff = sorted(k for k in set(old) | set(new_cmp) if old.get(k) != new_cmp.get(k))
         raise ValueError(f"{st.path}: run '{run}' was started with other parameters (differ: {diff}); "
