@@ -1,0 +1,387 @@
+"""Swap-MC chains measured in tau_alpha: `equilibrate_until` and `sample_chain`.
+
+`equilibrate_until` runs `equilibrate` in *chunks* (each a run of the store, each continuing
+from the previous chunk's final packing with the tuned displacement kept, no re-tuning: one
+detailed-balance chain after the first chunk's tuning) until the production covers ``min_tau``
+tau_alpha measured from F_s(k_peak, t), or until ``max_sweeps``; then it says so in its result
+(``status``/``message``, ``check()`` raises) instead of succeeding silently.
+
+`sample_chain` equilibrates once, then draws configurations spaced by ``spacing_tau``
+tau_alpha of the same chain, each spacing a stored run whose F_s(k_peak) between its start and
+end (unwrapped positions inside the run, `diagnostics.Correlator`, one time origin) says how
+far two consecutive samples are decorrelated: independent enough when F_s < 1/e.
+
+Every chunk's RNG seed is derived from (seed, chunk label, the bits of its start packing), so a
+stored chunk made from another start state (e.g. after an overwrite upstream) is refused by
+`equilibrate` ("parameters differ ['seed']"), never reused; chunk 0 uses ``seed`` itself and
+is the same chain as ``equilibrate(n, d, phi, first_sweeps, seed=seed)``.
+Time in sweeps (N attempted moves), lengths in mean diameters.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from ..packing import Packing
+from ..provenance import provenance
+from .driver import CHECKPOINT_EVERY, CHECKPOINT_SECONDS, _check_int, equilibrate
+from .state import DEFAULT_SKIN
+from .tuning import TUNE_BLOCK
+
+__all__ = ["equilibrate_until", "sample_chain", "ChainResult", "ChainSamples", "INDEPENDENT_FS"]
+
+#: consecutive samples count as independent when F_s(k_peak) between them is below this (= the
+#: tau_alpha criterion)
+INDEPENDENT_FS = math.exp(-1.0)
+#: status codes (scipy style)
+REACHED, NOT_REACHED, STOPPED, DEPENDENT = 0, 1, 2, 3
+
+
+def _round_up(x) -> int:
+    return int(TUNE_BLOCK * math.ceil(max(float(x), 1.0) / TUNE_BLOCK))
+
+
+def _chunk_seed(seed: int, label: str, packing: Packing) -> int:
+    h = hashlib.sha256(f"{seed}:{label}:".encode())
+    h.update(np.ascontiguousarray(packing.positions, np.float64).tobytes())
+    h.update(np.ascontiguousarray(packing.diameters, np.float64).tobytes())
+    return int.from_bytes(h.digest()[:7], "little")
+
+
+def _positive(x, name):
+    if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)) or not (
+            math.isfinite(x) and x > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {x!r}")
+    return float(x)
+
+
+def _chunk_info(name, r, seed) -> dict:
+    return dict(name=name, seed=seed, sweeps=int(r.sweeps), tune_sweeps=int(r.tune_sweeps),
+                tau_alpha=float(r.tau_alpha), fs_last=float(r.fs[-1]) if len(r.fs) else float("nan"),
+                t_last=int(r.t[-1]) if len(r.t) else 0, delta=float(r.delta), k_peak=float(r.k_peak),
+                compressibility=float(r.compressibility), wall_time=float(r.wall_time))
+
+
+@dataclass
+class ChainResult:
+    """Result of `equilibrate_until` (scipy style: ``status``, ``success``, ``message``).
+
+    packing : final state of the last chunk (stored as ``/packings/<run_name>.<kk>``)
+    tau_alpha : the largest tau_alpha (sweeps) measured in any chunk (F_s < 1/e inside it); nan if none
+    n_tau : tau_alpha covered = production sweeps counted from the first chunk in which F_s fell
+        below 1/e onwards (earlier, too-short chunks and the tuning are not counted), divided
+        by ``tau_alpha`` (the largest measured: the conservative choice)
+    sweeps, production_sweeps, counted_sweeps : all sweeps run (tuning included); production
+        only; those counted in ``n_tau``
+    chunks : one dict per chunk (name, seed, sweeps, tune_sweeps, tau_alpha, fs_last = F_s at
+        its longest lag t_last, delta, k_peak, compressibility, wall_time)
+    status : 0 min_tau reached; 1 max_sweeps spent first (not equilibrated); 2 stopped
+        (``stop_after``: call again to resume)
+    wall_time : this call; cost_wall_time : the chunks' own wall times (what the chain cost)
+    delta, compressibility : of the last chunk (production delta kept along the chain)
+    """
+
+    packing: Optional[Packing]
+    tau_alpha: float
+    n_tau: float
+    sweeps: int
+    production_sweeps: int
+    counted_sweeps: int
+    chunks: list
+    status: int
+    message: str
+    wall_time: float
+    cost_wall_time: float
+    delta: float
+    compressibility: float
+    params: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.status == REACHED
+
+    def check(self) -> "ChainResult":
+        """Raise RuntimeError with the message unless min_tau was reached; returns self."""
+        if not self.success:
+            raise RuntimeError(self.message)
+        return self
+
+    def scalars(self) -> dict:
+        keys = ["tau_alpha", "n_tau", "sweeps", "production_sweeps", "counted_sweeps", "status", "message",
+                "cost_wall_time", "delta", "compressibility"]
+        out = {k: getattr(self, k) for k in keys}
+        out["chunks"] = [c["name"] for c in self.chunks]
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+
+
+@dataclass
+class ChainSamples:
+    """Result of `sample_chain`.
+
+    packings, names : the samples (sample 0 = the equilibrated state) and their store packing names
+    fs_between : F_s(k_peak) between consecutive samples (len samples - 1; unwrapped positions)
+    k_peak, segment_tau : k of each spacing run and the tau_alpha measured inside it (nan if
+        F_s stayed above 1/e within it)
+    spacing_sweeps : sweeps between samples = spacing_tau * equilibration.tau_alpha (rounded up to 10)
+    independent : every fs_between < 1/e
+    equilibration : the `ChainResult` of the equilibration
+    status : 0 all samples drawn and independent; 1 not equilibrated (no samples drawn); 2
+        stopped (``stop_after``); 3 drawn but some fs_between >= 1/e (raise spacing_tau)
+    sweeps : equilibration + spacing sweeps run; cost_wall_time : their stored wall times
+    """
+
+    packings: list
+    names: list
+    fs_between: np.ndarray
+    k_peak: np.ndarray
+    segment_tau: np.ndarray
+    spacing_sweeps: int
+    independent: bool
+    equilibration: ChainResult
+    status: int
+    message: str
+    sweeps: int
+    wall_time: float
+    cost_wall_time: float
+    params: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.status == REACHED
+
+    def check(self) -> "ChainSamples":
+        if not self.success:
+            raise RuntimeError(self.message)
+        return self
+
+    def scalars(self) -> dict:
+        out = dict(names=self.names, fs_between=self.fs_between.tolist(), k_peak=self.k_peak.tolist(),
+                   segment_tau=[None if not math.isfinite(x) else x for x in self.segment_tau.tolist()],
+                   spacing_sweeps=self.spacing_sweeps, independent=self.independent, status=self.status,
+                   message=self.message, sweeps=self.sweeps, cost_wall_time=self.cost_wall_time)
+        return out
+
+
+def _record(store, name, kind, params, overwrite):
+    """Open (or check) the chain-level record ``name``; True if it is already complete."""
+    if store is None:
+        return False
+    if store.has_run(name) and not overwrite:
+        a = store.require_params(name, params, kind=kind)
+        return bool(a.get("complete"))
+    store.create_run(name, kind, params, overwrite=overwrite, provenance_=provenance(params=params))
+    return False
+
+
+def _open_store(store, run_name):
+    if store is not None and not hasattr(store, "create_run"):
+        from ..store import Store
+
+        store = Store(store)
+    if store is not None and not run_name:
+        raise ValueError("run_name is required when a store is given")
+    return store
+
+
+def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: int = 0, *, swap_fraction: float = 0.2,
+                      swap_window=None, distribution=None, first_sweeps: int = 20000, tune_sweeps: Optional[int] = None,
+                      max_sweeps: int = 5_000_000, delta: float = 0.1, target_acceptance: float = 0.35,
+                      skin: float = DEFAULT_SKIN, store=None, run_name: Optional[str] = None,
+                      checkpoint_every: Optional[int] = CHECKPOINT_EVERY,
+                      checkpoint_seconds: Optional[float] = CHECKPOINT_SECONDS, overwrite: bool = False,
+                      progress=None, stop_after: Optional[int] = None) -> ChainResult:
+    """Swap MC at ``phi`` until the production covers ``min_tau`` tau_alpha (or ``max_sweeps``).
+
+    Chunk 0: ``tune_sweeps`` (default as `equilibrate`: max(100, first_sweeps // 5)) of tuning,
+    then ``first_sweeps`` of production. Each later chunk starts from the last one's final
+    packing at its production delta (``tune_sweeps=0``). While no chunk has seen F_s fall below
+    1/e (with the default max_lag = sweeps // 2 a chunk sees tau_alpha <= its length / 2) the
+    next chunk is twice as long; once tau_alpha is measured, the next one is just long enough
+    for the target (it may measure a longer tau_alpha and ask for more).
+
+    How n_tau is counted: production sweeps from the start of the first chunk in which tau_alpha
+    was reached (that chunk included; earlier chunks, whose dynamics was never measured, and
+    the tuning are not counted), divided by the *largest* tau_alpha measured in any chunk
+    (aging chunks, short and noisy estimates cannot make it smaller). With one chunk this is
+    ``equilibrate``'s own n_tau (production / tau_alpha).
+
+    ``max_sweeps`` bounds all sweeps (tuning included); must be >= tune_sweeps + first_sweeps.
+    Reaching it first is not an error: the result has status 1 and a message saying so
+    (``check()`` raises). With a ``store`` (path or `Store`) and ``run_name``: chunk k is the
+    swap-MC run ``<run_name>.<kk>`` (final packing ``/packings/<run_name>.<kk>``), the chain a
+    record ``<run_name>`` (kind 'swapmc_chain') with its parameters; calling again resumes (a
+    killed chunk from its last checkpoint, finished ones are read back) and gives the same chain
+    bit for bit; other parameters -> ValueError unless ``overwrite=True`` (replaces every chunk).
+    ``stop_after``: stop (at a checkpoint) once the chain ran that many sweeps; status 2.
+    """
+    t0 = time.perf_counter()
+    min_tau = _positive(min_tau, "min_tau (tau_alpha to cover, > 0)")
+    first_sweeps = _check_int(first_sweeps, "first_sweeps", 1)
+    seed = _check_int(seed, "seed", 0)
+    if tune_sweeps is None:
+        tune_sweeps = max(100, first_sweeps // 5)
+    tune_sweeps = _round_up(_check_int(tune_sweeps, "tune_sweeps", 0)) if tune_sweeps else 0
+    if isinstance(max_sweeps, bool) or not isinstance(max_sweeps, (int, np.integer)) or \
+            max_sweeps < tune_sweeps + first_sweeps:
+        raise ValueError(f"max_sweeps must be an integer >= tune_sweeps + first_sweeps = {tune_sweeps + first_sweeps}"
+                         f" (the first chunk), got {max_sweeps!r}")
+    max_sweeps = int(max_sweeps)
+    store = _open_store(store, run_name)
+    params = dict(n=n, d=d, phi=float(phi), seed=seed, min_tau=min_tau, swap_fraction=float(swap_fraction),
+                  swap_window=swap_window, first_sweeps=first_sweeps, tune_sweeps=tune_sweeps, max_sweeps=max_sweeps,
+                  delta0=float(delta), target_acceptance=float(target_acceptance),
+                  distribution=None if distribution is None else distribution.params())
+    was_complete = _record(store, run_name, "swapmc_chain", params, overwrite)
+    common = dict(swap_fraction=swap_fraction, swap_window=swap_window, distribution=distribution, skin=skin,
+                  target_acceptance=target_acceptance, checkpoint_every=checkpoint_every,
+                  checkpoint_seconds=checkpoint_seconds, overwrite=overwrite, progress=progress, store=store)
+
+    chunks, results = [], []
+    packing, cur_delta, tune, length = None, float(delta), tune_sweeps, first_sweeps
+    used, status = 0, None
+    tau, counted, n_tau = float("nan"), 0, 0.0
+    while True:
+        length = min(length, max_sweeps - used - tune)
+        if length < 1:
+            status = NOT_REACHED
+            break
+        if stop_after is not None and stop_after - used <= 0:
+            status = STOPPED
+            break
+        k = len(chunks)
+        name = f"{run_name}.{k:02d}" if store is not None else None
+        cseed = seed if k == 0 else _chunk_seed(seed, f"eq{k}", packing)
+        r = equilibrate(n, d, phi, length, seed=cseed, packing=packing, tune_sweeps=tune, delta=cur_delta,
+                        run_name=name, stop_after=None if stop_after is None else stop_after - used, **common)
+        if not r.complete:
+            status = STOPPED
+            break
+        chunks.append(_chunk_info(name, r, cseed))
+        results.append(r)
+        used += r.tune_sweeps + r.sweeps
+        packing, cur_delta, tune = r.packing, r.delta, 0
+        seen = [i for i, c in enumerate(chunks) if math.isfinite(c["tau_alpha"])]
+        if seen:
+            tau = max(chunks[i]["tau_alpha"] for i in seen)
+            counted = sum(c["sweeps"] for c in chunks[seen[0]:])
+            n_tau = counted / tau
+            if n_tau >= min_tau:
+                status = REACHED
+                break
+            length = _round_up(min_tau * tau - counted)
+        else:
+            length = 2 * r.sweeps
+
+    prod = sum(c["sweeps"] for c in chunks)
+    if status == REACHED:
+        msg = (f"equilibrated: {n_tau:.2f} tau_alpha >= min_tau = {min_tau:g} (tau_alpha = {tau:.4g} sweeps, "
+               f"{len(chunks)} chunks, {used} sweeps)")
+    elif status == STOPPED:
+        msg = f"stopped after {used} sweeps (stop_after = {stop_after}); call again to resume"
+    elif math.isfinite(tau):
+        msg = (f"min_tau = {min_tau:g} NOT reached within max_sweeps = {max_sweeps}: {n_tau:.2f} tau_alpha covered "
+               f"(tau_alpha = {tau:.4g} sweeps); not equilibrated, raise max_sweeps")
+    else:
+        last = chunks[-1] if chunks else None
+        msg = (f"min_tau = {min_tau:g} NOT reached within max_sweeps = {max_sweeps}: tau_alpha never reached "
+               f"(F_s = {last['fs_last']:.3f} > 1/e at the longest lag, {last['t_last']} sweeps, of the longest "
+               f"chunk); not equilibrated, raise max_sweeps" if last else
+               f"min_tau = {min_tau:g} NOT reached: max_sweeps = {max_sweeps} left no sweeps")
+    last = results[-1] if results else None
+    res = ChainResult(packing=packing, tau_alpha=tau, n_tau=n_tau, sweeps=used, production_sweeps=prod,
+                      counted_sweeps=counted, chunks=chunks, status=status, message=msg,
+                      wall_time=time.perf_counter() - t0, cost_wall_time=sum(c["wall_time"] for c in chunks),
+                      delta=cur_delta, compressibility=last.compressibility if last else float("nan"), params=params)
+    if store is not None and status != STOPPED and not was_complete:
+        store.finish_run(run_name, res.scalars())
+    return res
+
+
+def sample_chain(n: int, d: int, phi: float, samples: int, spacing_tau: float = 2.0, min_tau: float = 3.0,
+                 seed: int = 0, *, store=None, run_name: Optional[str] = None, overwrite: bool = False,
+                 stop_after: Optional[int] = None, **kw) -> ChainSamples:
+    """``samples`` equilibrium configurations from one swap-MC chain, spaced by ``spacing_tau`` tau_alpha.
+
+    The chain is equilibrated by `equilibrate_until` (``min_tau``, ``seed`` and ``**kw`` go to
+    it: swap_window, first_sweeps, max_sweeps, ...; run ``<run_name>.eq``); sample 0 is its final
+    state, sample j the state after j spacing runs of ``spacing_tau * tau_alpha`` sweeps each
+    (tau_alpha of the equilibration), run ``<run_name>.sJJ`` (packing ``/packings/<run_name>.sJJ``),
+    at the equilibration's delta. Each spacing run measures F_s(k_peak) between its start and
+    its end from unwrapped positions (``max_lag`` = its length, one origin): ``fs_between``;
+    status 3 if any is >= 1/e (the samples are returned, flagged). Not equilibrated (status 1):
+    no samples are drawn. Cost: one equilibration + (samples - 1) * spacing_tau tau_alpha.
+    Resumable and stored as `equilibrate_until` (record ``<run_name>``, kind 'swapmc_samples';
+    ``stop_after`` counts the sweeps of the whole chain).
+    """
+    t0 = time.perf_counter()
+    samples = _check_int(samples, "samples", 1)
+    spacing_tau = _positive(spacing_tau, "spacing_tau (tau_alpha between samples, > 0)")
+    min_tau = _positive(min_tau, "min_tau (tau_alpha to cover, > 0)")
+    store = _open_store(store, run_name)
+    eq_kw = dict(kw)
+    ep = dict(n=n, d=d, phi=float(phi), seed=seed, samples=samples, spacing_tau=spacing_tau, min_tau=min_tau,
+              **{k: v for k, v in eq_kw.items() if k not in ("progress", "checkpoint_every", "checkpoint_seconds",
+                                                             "distribution", "skin")})
+    if eq_kw.get("distribution") is not None:
+        ep["distribution"] = eq_kw["distribution"].params()
+    was_complete = False
+    if store is not None:
+        was_complete = _record(store, run_name, "swapmc_samples", ep, overwrite)
+    eq = equilibrate_until(n, d, phi, min_tau, seed, store=store, run_name=f"{run_name}.eq" if store else None,
+                           overwrite=overwrite, stop_after=stop_after, **eq_kw)
+    fs, kp, stau, packs, names = [], [], [], [], []
+    spacing, used, status = 0, eq.sweeps, eq.status
+    cost = eq.cost_wall_time
+    if eq.success:
+        spacing = _round_up(spacing_tau * eq.tau_alpha)
+        packs, names = [eq.packing], [eq.chunks[-1]["name"]]
+        seg_kw = {k: eq_kw[k] for k in ("swap_fraction", "swap_window", "distribution", "skin", "checkpoint_every",
+                                         "checkpoint_seconds", "progress") if k in eq_kw}
+        for j in range(1, samples):
+            if stop_after is not None and stop_after - used <= 0:
+                status = STOPPED
+                break
+            name = f"{run_name}.s{j:02d}" if store is not None else None
+            cseed = _chunk_seed(seed, f"s{j}", packs[-1])
+            r = equilibrate(n, d, phi, spacing, seed=cseed, packing=packs[-1], tune_sweeps=0, delta=eq.delta,
+                            max_lag=spacing, store=store, run_name=name, overwrite=overwrite,
+                            stop_after=None if stop_after is None else stop_after - used, **seg_kw)
+            if not r.complete:
+                status = STOPPED
+                break
+            if not (len(r.t) and r.t[-1] == spacing):  # NOTE: the one-origin lag = the whole run
+                raise RuntimeError(f"spacing run {name}: F_s has no lag {spacing} (got {r.t[-1:]})")
+            fs.append(float(r.fs[-1]))
+            kp.append(float(r.k_peak))
+            stau.append(float(r.tau_alpha))
+            packs.append(r.packing)
+            names.append(name)
+            used += r.sweeps
+            cost += r.wall_time
+    fs_a = np.array(fs)
+    independent = bool(np.all(fs_a < INDEPENDENT_FS))
+    if status == REACHED and not independent:
+        status = DEPENDENT
+    if status == REACHED:
+        msg = (f"{samples} samples, {spacing} sweeps = {spacing_tau:g} tau_alpha apart; F_s between consecutive "
+               f"samples <= {fs_a.max():.3f} < 1/e" if len(fs) else f"1 sample ({eq.message})")
+    elif status == DEPENDENT:
+        bad = [j + 1 for j, f in enumerate(fs) if f >= INDEPENDENT_FS]
+        msg = (f"samples {bad} are NOT decorrelated from their predecessors: F_s = "
+               f"{[round(fs[j - 1], 3) for j in bad]} >= 1/e after {spacing} sweeps ({spacing_tau:g} tau_alpha "
+               "of the equilibration); raise spacing_tau")
+    elif status == STOPPED:
+        msg = f"stopped after {used} sweeps (stop_after = {stop_after}); {len(packs)} samples so far; call again"
+    else:
+        msg = f"no samples drawn: {eq.message}"
+    res = ChainSamples(packings=packs, names=names, fs_between=fs_a, k_peak=np.array(kp), segment_tau=np.array(stau),
+                       spacing_sweeps=spacing, independent=independent, equilibration=eq, status=status, message=msg,
+                       sweeps=used, wall_time=time.perf_counter() - t0, cost_wall_time=cost, params=ep)
+    if store is not None and status != STOPPED and not was_complete:
+        store.finish_run(run_name, res.scalars())
+    return res
