@@ -54,14 +54,17 @@ def _v(step, tol=1e-11, minimizer="fire", group="main", controller="fixed", **kw
     return d
 
 
-# NOTE: group "fine" = the tolerance and CG variants at the finest step; each costs as much as
-# the reference or more (CG: ~2x the wall time of FIRE here), so they cover a shorter strain
-# range (their own phases in PHASES) than the step variants (group "main").
+# NOTE: groups, by the strain range they cover (their own levels in PHASES): "main" = the
+# reference, the step variants and the adaptive controller, to the stress peak and beyond;
+# "mid" (delta eps = 2e-4: 0.46x the reference's cost) and "coarse" (tol and CG at 2e-3) stop at
+# eps = 0.01, where the tol/CG question was settled (same curves as FIRE at 1e-11); "fine" = the
+# tolerance and CG variants at the finest step, each as costly as the reference or more (CG: ~2x
+# the wall time of FIRE here), over the shortest range.
 VARIANTS = [
-    _v(1e-4), _v(2e-4), _v(5e-4), _v(1e-3), _v(2e-3),
-    _v(2e-3, tol=1e-10), _v(2e-3, tol=1e-9), _v(2e-3, minimizer="cg"),
+    _v(1e-4), _v(2e-4, group="mid"), _v(5e-4), _v(1e-3), _v(2e-3),
+    _v(2e-3, tol=1e-10, group="coarse"), _v(2e-3, tol=1e-9, group="coarse"), _v(2e-3, minimizer="cg", group="coarse"),
     _v(1e-4, tol=1e-10, group="fine"), _v(1e-4, tol=1e-9, group="fine"), _v(1e-4, minimizer="cg", group="fine"),
-    _v(1e-4, controller="adaptive", max_step=2e-3),
+    _v(1e-4, controller="adaptive", max_step=2e-3), _v(1e-4, controller="adaptive", max_step=5e-4),
 ]
 REFERENCE = VARIANTS[0]["name"]  # delta eps = 1e-4, tol 1e-11, FIRE: the paper's protocol
 
@@ -91,11 +94,16 @@ def aqs_kwargs(v: dict) -> dict:
 # worker got ~35-50 % of a core): the step variants at both P0 first, the finest-step tol/CG
 # variants (each >= the reference's cost) over shorter ranges, then the longer strains.
 PHASES = [
-    (10.0, "main", 0.004), (1e-2, "main", 0.004), (10.0, "main", 0.01), (1e-2, "main", 0.01),
-    (1e-2, "fine", 0.002), (10.0, "fine", 0.004), ("cost1000",), (10.0, "main", 0.02), (1e-2, "main", 0.02),
-    (10.0, "main", 0.05), (1e-2, "fine", 0.004), (1e-2, "main", 0.04), (10.0, "main", 0.1), (10.0, "fine", 0.02),
-    (1e-2, "fine", 0.01), (10.0, "main", 0.15), (1e-2, "main", 0.06), (10.0, "main", 0.2), (1e-2, "main", 0.1),
-    (1e-2, "main", 0.15), (1e-2, "main", 0.2),
+    (10.0, "main", 0.004), (10.0, "mid", 0.004), (10.0, "coarse", 0.004),
+    (1e-2, "main", 0.004), (1e-2, "mid", 0.004), (1e-2, "coarse", 0.004),
+    (10.0, "main", 0.01), (10.0, "mid", 0.01), (10.0, "coarse", 0.01),
+    (1e-2, "main", 0.01), (1e-2, "mid", 0.01), (1e-2, "coarse", 0.01),
+    (1e-2, "fine", 0.002), (10.0, "fine", 0.004),
+    # to the stress peak (N = 500: eps ~ 0.1-0.2), the cheap P0 = 10 first
+    (10.0, "main", 0.02), (10.0, "main", 0.05), (10.0, "main", 0.1), (10.0, "main", 0.15), (10.0, "main", 0.2),
+    (1e-2, "main", 0.02), (1e-2, "main", 0.04), (1e-2, "main", 0.06), (1e-2, "main", 0.1), (1e-2, "main", 0.15),
+    (1e-2, "main", 0.2),
+    ("cost1000",),
 ]
 
 DEFAULTS = dict(n=128, d=3, phi_g=[0.62, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000, swap_window=0.2,
