@@ -327,7 +327,7 @@ def analyse(args):
     rows, curves_all = [], {}
     t0 = time.perf_counter()
     for p0 in p["p0"]:
-        planned = {g: max(B.levels_for(p0, g)) for g in sorted({v["group"] for v in B.VARIANTS})}
+        planned = {g: max(B.levels_for(p0, g), default=0.0) for g in sorted({v["group"] for v in B.VARIANTS})}
         for pg in p["phi_g"]:
             data = {}
             for v in variants:

@@ -44,7 +44,7 @@ HAS_LOG_PATH = "log_path" in inspect.signature(aqs).parameters
 
 
 def _name(v: dict) -> str:
-    s = f"{v['minimizer']}_d{v['step']:g}_t{v['tol']:g}"
+    s = f"{v['minimizer']}_d{v['step']:g}_t{v['tol']:g}" + (f"_h{v['halt']:g}" if v.get("halt") else "")
     return s if v["controller"] == "fixed" else f"{v['controller']}_{s}_m{v['max_step']:g}"
 
 
@@ -65,6 +65,9 @@ VARIANTS = [
     _v(2e-3, tol=1e-10, group="coarse"), _v(2e-3, tol=1e-9, group="coarse"), _v(2e-3, minimizer="cg", group="coarse"),
     _v(1e-4, tol=1e-10, group="fine"), _v(1e-4, tol=1e-9, group="fine"), _v(1e-4, minimizer="cg", group="fine"),
     _v(1e-4, controller="adaptive", max_step=2e-3), _v(1e-4, controller="adaptive", max_step=5e-4),
+    # issue 14: early stop of certainly-unjammed states (E/N < 1e-20 <=> P ~< 1e-9, below the
+    # unjamming criterion P < 1e-8), near jamming only
+    _v(1e-4, halt=1e-20, group="halt"),
 ]
 REFERENCE = VARIANTS[0]["name"]  # delta eps = 1e-4, tol 1e-11, FIRE: the paper's protocol
 
@@ -85,6 +88,8 @@ def aqs_kwargs(v: dict) -> dict:
     kw = dict(step=v["step"], minimizer=v["minimizer"], tol=v["tol"])
     if v["controller"] == "adaptive":
         kw["max_step"] = v["max_step"]
+    if v.get("halt"):
+        kw["halt_energy_per_particle"] = v["halt"]
     return kw
 
 
@@ -98,7 +103,7 @@ PHASES = [
     (1e-2, "main", 0.004), (1e-2, "mid", 0.004), (1e-2, "coarse", 0.004),
     (10.0, "main", 0.01), (10.0, "mid", 0.01), (10.0, "coarse", 0.01),
     (1e-2, "main", 0.01), (1e-2, "mid", 0.01), (1e-2, "coarse", 0.01),
-    (1e-2, "fine", 0.002), (10.0, "fine", 0.004),
+    (1e-2, "fine", 0.002), (10.0, "fine", 0.004), (1e-2, "halt", 0.004), (1e-2, "halt", 0.01),
     # to the stress peak (N = 500: eps ~ 0.1-0.2), the cheap P0 = 10 first
     (10.0, "main", 0.02), (10.0, "main", 0.05), (10.0, "main", 0.1), (10.0, "main", 0.15), (10.0, "main", 0.2),
     (1e-2, "main", 0.02), (1e-2, "main", 0.04), (1e-2, "main", 0.06), (1e-2, "main", 0.1), (1e-2, "main", 0.15),
@@ -221,7 +226,7 @@ def _run_all(fn, tasks, client):
 
 
 def levels_for(p0, group, until=None):
-    lv = sorted({ph[2] for ph in PHASES if len(ph) == 3 and ph[0] == p0 and ph[1] == group})
+    lv = sorted({ph[2] for ph in PHASES if len(ph) == 3 and ph[0] == p0 and ph[1] == group})  # may be empty
     return [x for x in lv if until is None or x <= until + 1e-12]
 
 

@@ -24,7 +24,8 @@ def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float =
         snapshot_every: Optional[int] = None, resume: bool = True, overwrite: bool = False,
         observers: Sequence[Callable[[ShearStep], None]] = (), progress: bool = False, flush_every: int = 50,
         flush_seconds: float = 30.0, relax_initial: bool = False, log_path=None,
-        protocol: Optional[ShearProtocol] = None, max_step: Optional[float] = None, **fire) -> ShearResult:
+        protocol: Optional[ShearProtocol] = None, max_step: Optional[float] = None,
+        halt_energy_per_particle: float = -1.0, **fire) -> ShearResult:
     """AQS simple shear from the packing's strain to ``max_strain`` in steps ``step`` (paper:
     1e-4), constant volume, minimising after every step (FIRE, mean residual force < tol).
 
@@ -41,6 +42,9 @@ def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float =
     snapshot_strains / snapshot_every : packings kept at those strains / every n steps (labels
         ``step0000123``; the last state is ``final``)
     observers : callables receiving every `ShearStep` (index 0 = initial state)
+    halt_energy_per_particle : > 0 ends a minimisation as soon as E/N falls below it (an early
+        stop for certainly-unjammed states; -1 = off, the paper's protocol). NOTE: measured in
+        benchmarks/bench_aqs_fidelity.py (variant ``..._h<value>``, docs/aqs_fidelity.md)
     protocol : a `ShearProtocol` holding all the settings at once; keywords left at their
         defaults do not override it, keywords given with other values do
     max_step : None (default) = the paper's fixed steps; a strain >= ``step`` = event-resolved
@@ -66,6 +70,6 @@ def aqs(packing: Packing, max_strain: float, step: float = 1e-4, *, k_v: float =
     pr = ShearProtocol.build(protocol, minimizer=minimizer, fire=fire, step=step, k_v=k_v, pair=pair,
                              snapshot_strains=snapshot_strains, snapshot_every=snapshot_every,
                              flush_every=flush_every, flush_seconds=flush_seconds, relax_initial=relax_initial,
-                             max_step=max_step, **adaptive)
+                             max_step=max_step, halt_energy_per_particle=halt_energy_per_particle, **adaptive)
     return run_path(packing, [eps0, float(max_strain)], pr, kind="aqs", store=store, run=run, resume=resume,
                     overwrite=overwrite, observers=observers, progress=progress, log_path=log_path)

@@ -104,6 +104,10 @@ class ShearProtocol:
                 isinstance(self.snapshot_every, (int, np.integer)) and not isinstance(self.snapshot_every, bool)
                 and self.snapshot_every >= 1):
             raise ValueError(f"snapshot_every must be None or an integer >= 1 (steps), got {self.snapshot_every!r}")
+        h = self.halt_energy_per_particle
+        if isinstance(h, bool) or not isinstance(h, (int, float, np.floating)) or not math.isfinite(h) or h == 0:
+            raise ValueError(f"halt_energy_per_particle must be a finite number > 0 (an energy per particle: "
+                             f"stop minimising below it) or < 0 (off), got {h!r}")
         if not (self.eq_factor > 0):
             raise ValueError(f"eq_factor must be > 0, got {self.eq_factor!r}")
         self.snapshot_strains = tuple(float(x) for x in (self.snapshot_strains or ()))
