@@ -64,6 +64,9 @@ def _path_args(p):
     p.add_argument("--max-step", type=float, default=None,
                    help="adaptive steps: grow up to this strain increment on elastic stretches and bisect down to "
                         "--step onto every plastic event (default: fixed steps of --step; docs/shear.md)")
+    p.add_argument("--halt-energy", type=float, default=-1.0,
+                   help="early stop: end a minimisation once E/N falls below this (certainly unjammed, e.g. 1e-20; "
+                        "default -1 = off, the paper's protocol; docs/aqs_fidelity.md)")
     p.add_argument("--snapshots", type=float, nargs="*", default=(), help="strains at which to keep the packing")
     p.add_argument("--snapshot-every", type=int, default=None, help="keep the packing every n steps")
     p.add_argument("--flush-every", type=int, default=50, help="steps between store writes/checkpoints")
@@ -87,7 +90,8 @@ def cmd_shear(args):
     res = aqs(p, args.max_strain, args.step, k_v=args.kv, pair=args.pair, store=st, run=args.name,
               snapshot_strains=args.snapshots, snapshot_every=args.snapshot_every, resume=not args.no_resume,
               overwrite=args.overwrite, progress=not args.quiet, flush_every=args.flush_every,
-              relax_initial=args.relax_initial, max_step=args.max_step, **_fire(args))
+              relax_initial=args.relax_initial, max_step=args.max_step,
+              halt_energy_per_particle=args.halt_energy, **_fire(args))
     _report(res, args.out, args.name)
 
 
@@ -102,7 +106,7 @@ def cmd_cycle(args):
                 pair=args.pair, store=st, run=args.name, snapshot_strains=args.snapshots,
                 snapshot_every=args.snapshot_every, resume=not args.no_resume, overwrite=args.overwrite,
                 progress=not args.quiet, flush_every=args.flush_every, relax_initial=args.relax_initial,
-                max_step=args.max_step, **_fire(args))
+                max_step=args.max_step, halt_energy_per_particle=args.halt_energy, **_fire(args))
     _report(res, args.out, args.name)
 
 
