@@ -325,6 +325,13 @@ class LammpsSession:
             x[:nlocal, 2] = 0.0
         self.lmp.command("run 0 post no")  # re-neighbour and re-evaluate
 
+    def load(self, packing: Packing):
+        """Put ``packing`` (the same particles, e.g. an earlier state of this session) back into
+        the session: box and tilt first, then positions (undoes a rejected trial step, or goes
+        back to a bracketing state of the quench)."""
+        self.rescale_box(packing.box, packing.tilt)
+        self.set_positions(packing.positions)
+
     def forces(self):
         return self._by_id("f", 3)[:, : self.d]
 

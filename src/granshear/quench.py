@@ -206,7 +206,7 @@ def quench(packing: Packing, p0: float, protocol: Optional[QuenchProtocol] = Non
             best = (abs(P - p0), s.packing(), P)
             for _ in range(proto.max_refine):
                 mid = 0.5 * (lo_phi + hi_phi)
-                _load(s, lo_pack)
+                s.load(lo_pack)
                 s.set_phi(mid)
                 _, Pm = relax("refine", mid - lo_phi)
                 if abs(Pm - p0) < best[0]:
@@ -220,7 +220,7 @@ def quench(packing: Packing, p0: float, protocol: Optional[QuenchProtocol] = Non
             if best[0] > proto.p_rtol * p0:
                 message = (f"refinement reached P = {best[2]:.4e}, outside p_rtol={proto.p_rtol} of P0={p0} "
                            f"after {proto.max_refine} bisections (P jumps as contacts form); stored as reached")
-            _load(s, best[1])
+            s.load(best[1])
             s._evaluate()
             P = s.pressure()
         final = s.packing(stage="quenched", p0=float(p0))
@@ -243,14 +243,6 @@ def quench(packing: Packing, p0: float, protocol: Optional[QuenchProtocol] = Non
         message=message, n_minimizations=n_min, iterations=iters, wall_time=wall,
         log={k: np.asarray(v) for k, v in log.items()}, params=params,
         provenance=provenance(params=params, seed=packing.info.get("seed"), wall_time=wall, convergence=conv))
-
-
-def _load(s: LammpsSession, p: Packing):
-    """Put packing ``p`` (same particles) back into session ``s``: box, then positions."""
-    s.rescale_box(p.box, p.tilt)
-    pos = np.zeros((p.n, 3))
-    pos[:, : p.d] = p.positions
-    s.set_positions(pos)
 
 
 def store_quench(store, name: str, start: Packing, res: QuenchResult, overwrite: bool = False):

@@ -22,7 +22,7 @@ from .path import total_strain
 from .checkpoints import RowSink, checkpoint_packing, session_packing
 from .protocol import ShearProtocol
 from .results import make_result, result_from_store
-from .step import LOG_COLUMNS, ShearStep, measure, restore, shear_step
+from .step import LOG_COLUMNS, ShearStep, measure, shear_step
 
 __all__ = ["run_path", "stored_run", "Recorder", "check_packing", "open_session"]
 
@@ -200,7 +200,7 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
                 break
             st = shear_step(session, prev.strain, target, params, prev.index + 1, halt)
             if not ctrl.review(prev, st):
-                restore(session, prev.packing)
+                session.load(prev.packing)
                 continue
             for o in obs_list:
                 o(st)

@@ -21,7 +21,7 @@ from ..minimizers import relax
 from ..packing import Packing
 from .path import apply_strain, flips_of
 
-__all__ = ["LOG_COLUMNS", "ShearStep", "measure", "shear_step", "iter_shear", "restore"]
+__all__ = ["LOG_COLUMNS", "ShearStep", "measure", "shear_step", "iter_shear"]
 
 LOG_COLUMNS = ("step", "strain", "stress", "pressure", "energy", "z", "z_nonrattler", "n_rattlers",
                "iterations", "mean_force", "max_force", "wall_time", "flips", "halted")
@@ -86,13 +86,6 @@ def shear_step(session: LammpsSession, eps_from: float, eps_to: float, params: F
     apply_strain(session, float(eps_from), float(eps_to))
     res = relax(session, params, halt_energy_per_particle)
     return measure(session, index, float(eps_to), res, t0, contacts)
-
-
-def restore(session: LammpsSession, packing: Packing):
-    """Put ``packing`` (same particles, e.g. an earlier `ShearStep.packing`) back into the
-    session: box and tilt first, then positions (a rejected trial step is undone this way)."""
-    session.rescale_box(packing.box, packing.tilt)
-    session.set_positions(packing.positions)
 
 
 def iter_shear(session: LammpsSession, strains: Iterable[float], minimizer: Optional[FireParams] = None,
