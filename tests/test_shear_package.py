@@ -147,3 +147,34 @@ def test_shear_bad_input_names_the_parameter(ref, case, call, exc, match):
     p, _ = ref
     with pytest.raises(exc, match=match):
         call(p)
+
+
+def test_log_path_keeps_every_minimisation_across_checkpoint_restarts(ref, tmp_path):
+    """A run reopens LAMMPS at every checkpoint (exact resume): the user's log must still hold
+    every minimisation of the run (it used to be truncated at each restart), and a resumed run
+    appends to it."""
+    import re
+
+    p, _ = ref
+    log = tmp_path / "lmp.log"
+
+    def counts():
+        return [int(m) for m in re.findall(r"Iterations, force evaluations\s*=\s*(\d+)\s+\d+", log.read_text())]
+
+    r = shear.aqs(p, 0.002, 2e-4, flush_every=3, log_path=log)
+    assert len(counts()) == r.n_steps == 10
+    assert sum(counts()) == int(r.iterations[1:].sum())
+    # a resumed run (stored, killed after 6 steps: stop by a raising observer) appends
+    log.unlink()
+    st = tmp_path / "s.h5"
+
+    def kill(step):
+        if step.index == 7:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        shear.aqs(p, 0.002, 2e-4, flush_every=3, log_path=log, store=st, run="r", observers=[kill])
+    n_before = len(counts())
+    r2 = shear.aqs(p, 0.002, 2e-4, flush_every=3, log_path=log, store=st, run="r")
+    assert len(counts()) > n_before >= 6
+    np.testing.assert_array_equal(r2.stress, r.stress)

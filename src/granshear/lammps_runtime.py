@@ -200,19 +200,21 @@ class LammpsSession:
     k_v : contact stiffness (default 1e3, see README "Units")
     pair : "types" (fast, exact for a mixture of <= max_types diameters) or "lepton" (exact
         per-atom radii, ~15x slower per iteration)
-    log : path of the LAMMPS log file (default: a temporary file)
+    log : path of the LAMMPS log file (default: a temporary file); ``log_append=True`` appends
+        to it (a run that reopens LAMMPS at a checkpoint, or resumes, keeps its whole log)
     skin : neighbour-list skin
     """
 
     def __init__(self, packing: Packing, k_v: float = 1e3, pair: str = "types", log=None,
-                 skin: float = 0.3, max_types: int = 512, templates=None, workdir=None):
+                 skin: float = 0.3, max_types: int = 512, templates=None, workdir=None, log_append: bool = False):
         if isinstance(k_v, bool) or not (isinstance(k_v, (int, float, np.floating)) and math.isfinite(k_v)
                                          and k_v > 0):
             raise ValueError(f"k_v (contact stiffness) must be a finite number > 0, got {k_v!r}")
         if pair not in ("types", "lepton"):
             raise ValueError(f"pair must be 'types' or 'lepton', got {pair!r}")
         self.k_v, self.pair, self.d, self.n = float(k_v), pair, packing.d, packing.n
-        wd = self._start_instance(packing, log=log, templates=templates, workdir=workdir, prefix="granshear_lmp_")
+        wd = self._start_instance(packing, log=log, templates=templates, workdir=workdir, prefix="granshear_lmp_",
+                                  log_append=log_append)
         if pair == "types":
             types, species = species_of(packing.diameters, max_types=max_types)
         else:
@@ -236,7 +238,7 @@ class LammpsSession:
         self.info = packing.info
 
     def _start_instance(self, packing: Packing, *, log=None, templates=None, workdir=None,
-                        prefix: str = "granshear_lmp_") -> Path:
+                        prefix: str = "granshear_lmp_", log_append: bool = False) -> Path:
         """Set-up shared by every session kind (`LammpsSession`, `granshear.frictional.FrictionalSession`):
         the templates folder, a private temporary directory (``prefix``, under ``workdir``), the
         log file (``log`` or ``<tmp>/log.lammps``, parent folders created), one LAMMPS instance
@@ -248,7 +250,11 @@ class LammpsSession:
         wd = Path(self._tmp.name)
         self.log_path = Path(log) if log else wd / "log.lammps"
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self.lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", str(self.log_path), "-nocite"])
+        if log_append:  # LAMMPS' -log truncates; its `log ... append` command does not
+            self.lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", "none", "-nocite"])
+            self.lmp.command(f"log {self.log_path} append")
+        else:
+            self.lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", str(self.log_path), "-nocite"])
         self.diameters = packing.diameters.copy()
         return wd
 

@@ -32,11 +32,13 @@ def check_packing(packing):
         raise TypeError(f"packing must be a granshear.Packing, got {type(packing).__name__}")
 
 
-def open_session(packing, protocol: ShearProtocol, log_path=None, relax_initial=False) -> LammpsSession:
+def open_session(packing, protocol: ShearProtocol, log_path=None, relax_initial=False,
+                 log_append=False) -> LammpsSession:
     """A session on ``packing``, minimised first (``relax_initial``) or checked to be at
-    mechanical equilibrium (mean force <= eq_factor x tol, or unjammed under the halt rule)."""
+    mechanical equilibrium (mean force <= eq_factor x tol, or unjammed under the halt rule).
+    ``log_append``: append to ``log_path`` (checkpoint restarts and resumes of one run)."""
     pr, params, halt = protocol, protocol.minimizer, protocol.halt_energy_per_particle
-    s = LammpsSession(packing, k_v=pr.k_v, pair=pr.pair, log=log_path)
+    s = LammpsSession(packing, k_v=pr.k_v, pair=pr.pair, log=log_path, log_append=log_append)
     try:
         if relax_initial:
             relax(s, params, halt)
@@ -179,7 +181,8 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
     eps0 = total_strain(initial)
     if start == 0 and abs(eps0 - float(waypoints[0])) > 1e-12:
         raise ValueError(f"the packing is at strain {eps0}, the path starts at {waypoints[0]}")
-    session = open_session(session_packing(initial), pr, log_path, pr.relax_initial and start == 0)
+    session = open_session(session_packing(initial), pr, log_path, pr.relax_initial and start == 0,
+                           log_append=start > 0)
     params, halt = pr.minimizer, pr.halt_energy_per_particle
     try:
         if start == 0:
@@ -194,7 +197,7 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
                 ck = checkpoint_packing(prev.packing, prev.index, ctrl.state())
                 sink.checkpoint(ck)
                 session.close()
-                session = open_session(session_packing(ck), pr, log_path, False)
+                session = open_session(session_packing(ck), pr, log_path, False, log_append=True)
             target = ctrl.next_target(prev)
             if target is None:
                 break
