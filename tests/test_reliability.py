@@ -470,3 +470,23 @@ def test_ensemble_reuse_ignores_where_the_preparation_was_read_from(tmp_path):
     _check_task(tmp_path / "s.h5", "sample", {"key": "s", "n": 16, "seed": 0, "prep": None})
     with pytest.raises(ValueError, match=r"differ: \['seed'\]"):
         _check_task(tmp_path / "s.h5", "sample", {"key": "s", "n": 16, "seed": 1})
+
+
+def test_scene_commands_print_store_errors_without_a_traceback(capsys):
+    """`granshear.workflow.run_scene` (every workflows/*.py __main__): a stored-data conflict is
+    one 'error:' line and exit status 2; a bug keeps its traceback."""
+    from granshear.storelock import StoreLockedError
+    from granshear.workflow import run_scene
+
+    def locked(argv=None):
+        raise StoreLockedError("runs/x/store.h5 is being written by pid 123")
+
+    assert run_scene(locked) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: StoreLockedError: runs/x/store.h5 is being written") and "Traceback" not in err
+
+    def bug(argv=None):
+        raise ZeroDivisionError("a bug")
+
+    with pytest.raises(ZeroDivisionError):
+        run_scene(bug)

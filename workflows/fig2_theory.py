@@ -39,4 +39,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from granshear.workflow import run_scene
+
+    sys.exit(run_scene(main))

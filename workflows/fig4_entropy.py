@@ -423,4 +423,6 @@ def plot(groups, ed, sconf, p, out: Path):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from granshear.workflow import run_scene
+
+    sys.exit(run_scene(main))

@@ -507,4 +507,6 @@ def plot_one(st, res, out: Path):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from granshear.workflow import run_scene
+
+    sys.exit(run_scene(main))

@@ -194,4 +194,6 @@ def plot(avg, ucurves, rows, eps_Y, sig_Y, p, out: Path):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from granshear.workflow import run_scene
+
+    sys.exit(run_scene(main))

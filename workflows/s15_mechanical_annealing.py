@@ -220,4 +220,6 @@ def plot(res, p, out: Path):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from granshear.workflow import run_scene
+
+    sys.exit(run_scene(main))

@@ -170,4 +170,6 @@ def plot(results, p, out: Path):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from granshear.workflow import run_scene
+
+    sys.exit(run_scene(main))

@@ -146,4 +146,6 @@ def plot(hists, edges, rows, p, out: Path):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from granshear.workflow import run_scene
+
+    sys.exit(run_scene(main))

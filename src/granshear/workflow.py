@@ -192,3 +192,20 @@ def _fmt(v):
     if isinstance(v, float):
         return f"{v:.4g}"
     return str(v)
+
+
+def run_scene(main, argv=None) -> int:
+    """Run a scene's ``main`` as a command: errors about stored data (`StoreError`: a run of other
+    parameters, a store locked by another process, a corrupt file; `ResumeMismatchError`: a
+    resume that does not recompute the stored rows) and LAMMPS being absent are printed as one
+    ``error: ...`` line on stderr with exit status 2, not as a traceback (nothing stored is
+    touched by the message); other exceptions are bugs and keep their traceback."""
+    from .lammps_runtime import LammpsNotAvailable
+    from .shear.checkpoints import ResumeMismatchError
+    from .storelock import StoreError
+
+    try:
+        return main(argv) if argv is not None else main()
+    except (StoreError, ResumeMismatchError, LammpsNotAvailable) as exc:
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
