@@ -71,6 +71,9 @@ VARIANTS = [
     # looser tolerances than the paper's at its step (issue 14: FIRE's last digits are ~1/3 of its
     # iterations near jamming), over eps <= 0.01 at both P0
     _v(1e-4, tol=1e-8, group="tol"), _v(1e-4, tol=1e-7, group="tol"), _v(1e-4, tol=1e-6, group="tol"),
+    # the two savings together: adaptive steps with a looser tolerance
+    _v(1e-4, tol=1e-6, controller="adaptive", max_step=2e-3, group="combo"),
+    _v(1e-4, tol=1e-7, controller="adaptive", max_step=5e-4, group="combo"),
 ]
 REFERENCE = VARIANTS[0]["name"]  # delta eps = 1e-4, tol 1e-11, FIRE: the paper's protocol
 
@@ -108,6 +111,7 @@ PHASES = [
     (1e-2, "main", 0.01), (1e-2, "mid", 0.01), (1e-2, "coarse", 0.01),
     (1e-2, "fine", 0.002), (10.0, "fine", 0.004), (1e-2, "halt", 0.004), (1e-2, "halt", 0.01),
     (10.0, "tol", 0.004), (10.0, "tol", 0.01), (1e-2, "tol", 0.004), (1e-2, "tol", 0.01),
+    (10.0, "combo", 0.004), (10.0, "combo", 0.01), (1e-2, "combo", 0.004), (1e-2, "combo", 0.01),
     # to the stress peak (N = 500: eps ~ 0.1-0.2), the cheap P0 = 10 first
     (10.0, "main", 0.02), (10.0, "main", 0.05), (10.0, "main", 0.1), (10.0, "main", 0.15), (10.0, "main", 0.2),
     (1e-2, "main", 0.02), (1e-2, "main", 0.04), (1e-2, "main", 0.06), (1e-2, "main", 0.1), (1e-2, "main", 0.15),
