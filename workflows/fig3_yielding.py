@@ -35,20 +35,20 @@ import numpy as np
 PRESETS = {
     "small": dict(n=64, d=3, phi_g=[0.55, 0.60, 0.62], p0=[1e-2, 10.0], samples=2, sweeps=2000, max_strain=0.3,
                   step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-3, dphi_min=1e-5, dphi_p=1e-4,
-                  tol=1e-11),
+                  tol=1e-11, max_step=0.0),
     # demo: swap_window = 0.2 (restricted swaps, same equilibrium, ~2x faster relaxation; docs/swapmc.md)
     "demo": dict(n=256, d=3, phi_g=[0.58, 0.61, 0.63], p0=[1e-2, 10.0], samples=3, sweeps=300000, swap_window=0.2,
                  max_strain=0.2, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
-                 dphi_p=1e-4, tol=1e-11),
+                 dphi_p=1e-4, tol=1e-11, max_step=0.0),
     # local: N = 1000 (the issue's example) costs ~13 core-hours with the measured cost model, so the
     # 2-hour preset uses N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one
     # N = 500 sample at P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS)
     "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000,
                   swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
-                  dphi_min=1e-6, dphi_p=1e-4, tol=1e-11),
+                  dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
                   sweeps=100000, max_strain=0.5, step=1e-4, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
-                  dphi_min=1e-6, dphi_p=1e-5, tol=1e-11),
+                  dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0),
 }
 
 
@@ -87,15 +87,34 @@ def with_shared_preps(tasks: list, out: Path, run) -> list:
     return [dict(t, prep=str(out / "prep" / f"{prep_key(t)}.h5")) if prep_key(t) in todo else t for t in tasks]
 
 
+def sweeps_for(p: dict) -> dict:
+    """Swap-MC production sweeps per phi_g: ``sweeps`` is one number for every phi_g or a list
+    with one value per phi_g (deeper states relax more slowly: tau_alpha grows ~4x per 0.01 of
+    phi_g above 0.60, docs/swapmc.md)."""
+    sw = p["sweeps"]
+    if isinstance(sw, (list, tuple)):
+        if len(sw) != len(p["phi_g"]):
+            raise SystemExit(f"error: sweeps ({list(sw)}) needs one value per phi_g ({list(p['phi_g'])}), or one number")
+        return dict(zip(p["phi_g"], sw))
+    return {pg: sw for pg in p["phi_g"]}
+
+
 def tasks_for(p: dict) -> list:
+    """One task of `granshear.pipeline.sample_task` per (P0, phi_g, seed); ``max_step`` > 0 =
+    event-resolved adaptive AQS steps between ``step`` and it (0: the paper's fixed steps)."""
+    sweeps = sweeps_for(p)
+    adaptive = {} if not p.get("max_step") else dict(max_step=p["max_step"])
+    if adaptive and not p["step"] <= p["max_step"] <= p["max_strain"]:
+        raise SystemExit(f"error: max_step ({p['max_step']:g}) must lie between step ({p['step']:g}) and "
+                         f"max_strain ({p['max_strain']:g}), or be 0 for fixed steps")
     tasks = []
     for p0 in p["p0"]:
         for pg in p["phi_g"]:
             for s in range(p["samples"]):
-                tasks.append(dict(key=f"P{p0:g}_phig{pg:g}_s{s}", n=p["n"], d=p["d"], phi_g=pg, sweeps=p["sweeps"],
+                tasks.append(dict(key=f"P{p0:g}_phig{pg:g}_s{s}", n=p["n"], d=p["d"], phi_g=pg, sweeps=sweeps[pg],
                                   swap_window=p.get("swap_window"),
                                   p0=p0, max_strain=p["max_strain"], step=p["step"], seed=s, tol=p["tol"],
-                                  dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"]))
+                                  dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive))
     return tasks
 
 

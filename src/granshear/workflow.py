@@ -92,7 +92,8 @@ RULES = dict(
     phi_g=_num(0, 1, lo_open=False), phi_start=_FRAC, phi0=_FRAC, phi_mct=_FRAC, phi_r=_FRAC, x=_FRAC,
     c=_FRAC, p0=_POS, max_strain=_POS, step=_POS, strain_max=_POS, anneal_step=_POS, snap_every=_POS,
     eps_min=_POS, tol=_POS, dphi0=_POS, dphi_min=_POS, dphi_p=_POS, e_jam=_POS, dec_steps=_POS, swap_window=_POS,
-    poisson=_POS, eps_r=_POS, strains=_num(0, lo_open=False),
+    poisson=_POS, eps_r=_POS, strains=_num(0, lo_open=False), max_step=_num(0, lo_open=False),
+    min_tau=_num(0, lo_open=False),
 )
 
 
