@@ -24,6 +24,7 @@ def test_one_chunk_is_equilibrate_itself():
     assert r.n_tau == s.n_tau >= 2.0 and r.tau_alpha == s.tau_alpha
     np.testing.assert_array_equal(r.packing.positions, s.packing.positions)
     assert r.sweeps == 3000 and r.production_sweeps == r.counted_sweeps == 2000
+    assert abs(r.z_sigma) < 3 and r.compressibility == s.compressibility  # equilibrium fluid: Z = BMCSL
 
 
 def test_reaches_min_tau_and_agrees_with_one_long_run():

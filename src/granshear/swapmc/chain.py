@@ -64,11 +64,28 @@ def _chunk_info(name, r, seed) -> dict:
     return dict(name=name, seed=seed, sweeps=int(r.sweeps), tune_sweeps=int(r.tune_sweeps),
                 tau_alpha=float(r.tau_alpha), fs_last=float(r.fs[-1]) if len(r.fs) else float("nan"),
                 t_last=int(r.t[-1]) if len(r.t) else 0, delta=float(r.delta), k_peak=float(r.k_peak),
-                compressibility=float(r.compressibility), wall_time=float(r.wall_time))
+                compressibility=float(r.compressibility), compressibility_error=float(r.compressibility_error),
+                reference_z=float(r.reference_z), wall_time=float(r.wall_time))
+
+
+class _Status:
+    """``success`` (status 0) and ``check()`` (raise RuntimeError(message) unless success; returns self)."""
+
+    status: int
+    message: str
+
+    @property
+    def success(self) -> bool:
+        return self.status == REACHED
+
+    def check(self):
+        if not self.success:
+            raise RuntimeError(self.message)
+        return self
 
 
 @dataclass
-class ChainResult:
+class ChainResult(_Status):
     """Result of `equilibrate_until` (scipy style: ``status``, ``success``, ``message``).
 
     packing : final state of the last chunk (stored as ``/packings/<run_name>.<kk>``)
@@ -84,6 +101,10 @@ class ChainResult:
         (``stop_after``: call again to resume)
     wall_time : this call; cost_wall_time : the chunks' own wall times (what the chain cost)
     delta, compressibility : of the last chunk (production delta kept along the chain)
+    z_sigma : (Z of the last chunk - fluid EOS) / its error bar. Informative, not a criterion
+        (the EOS is an extrapolation at deep phi), but a chain still aging at high pressure
+        shows here: its F_s relaxes faster than in equilibrium, so tau_alpha is underestimated
+        and n_tau overstated (docs/swapmc.md, "Samples from one chain"); > 3 is said in the message
     """
 
     packing: Optional[Packing]
@@ -99,28 +120,19 @@ class ChainResult:
     cost_wall_time: float
     delta: float
     compressibility: float
+    z_sigma: float = float("nan")
     params: dict = field(default_factory=dict)
-
-    @property
-    def success(self) -> bool:
-        return self.status == REACHED
-
-    def check(self) -> "ChainResult":
-        """Raise RuntimeError with the message unless min_tau was reached; returns self."""
-        if not self.success:
-            raise RuntimeError(self.message)
-        return self
 
     def scalars(self) -> dict:
         keys = ["tau_alpha", "n_tau", "sweeps", "production_sweeps", "counted_sweeps", "status", "message",
-                "cost_wall_time", "delta", "compressibility"]
+                "cost_wall_time", "delta", "compressibility", "z_sigma"]
         out = {k: getattr(self, k) for k in keys}
         out["chunks"] = [c["name"] for c in self.chunks]
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
 
 
 @dataclass
-class ChainSamples:
+class ChainSamples(_Status):
     """Result of `sample_chain`.
 
     packings, names : the samples (sample 0 = the equilibrated state) and their store packing names
@@ -149,15 +161,6 @@ class ChainSamples:
     wall_time: float
     cost_wall_time: float
     params: dict = field(default_factory=dict)
-
-    @property
-    def success(self) -> bool:
-        return self.status == REACHED
-
-    def check(self) -> "ChainSamples":
-        if not self.success:
-            raise RuntimeError(self.message)
-        return self
 
     def scalars(self) -> dict:
         out = dict(names=self.names, fs_between=self.fs_between.tolist(), k_peak=self.k_peak.tolist(),
@@ -207,8 +210,11 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
     How n_tau is counted: production sweeps from the start of the first chunk in which tau_alpha
     was reached (that chunk included; earlier chunks, whose dynamics was never measured, and
     the tuning are not counted), divided by the *largest* tau_alpha measured in any chunk
-    (aging chunks, short and noisy estimates cannot make it smaller). With one chunk this is
-    ``equilibrate``'s own n_tau (production / tau_alpha).
+    (short, noisy estimates cannot make it smaller). With one chunk this is ``equilibrate``'s
+    own n_tau (production / tau_alpha). Caveat, measured (docs/swapmc.md, "Samples from one
+    chain"): a chain still aging from the grown state relaxes *faster* than in equilibrium, so
+    n_tau can pass min_tau before equilibrium (N = 128, phi = 0.64: Z 1.5-6 error bars above
+    the EOS); read ``z_sigma`` (said in the message when > 3).
 
     ``max_sweeps`` bounds all sweeps (tuning included); must be >= tune_sweeps + first_sweeps.
     Reaching it first is not an error: the result has status 1 and a message saying so
@@ -289,14 +295,21 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
     else:
         last = chunks[-1] if chunks else None
         msg = (f"min_tau = {min_tau:g} NOT reached within max_sweeps = {max_sweeps}: tau_alpha never reached "
-               f"(F_s = {last['fs_last']:.3f} > 1/e at the longest lag, {last['t_last']} sweeps, of the longest "
+               f"(F_s = {last['fs_last']:.3f} > 1/e at the longest lag, {last['t_last']} sweeps, of the last "
                f"chunk); not equilibrated, raise max_sweeps" if last else
                f"min_tau = {min_tau:g} NOT reached: max_sweeps = {max_sweeps} left no sweeps")
     last = results[-1] if results else None
+    z_sigma = float("nan")
+    if last is not None and last.compressibility_error > 0:
+        z_sigma = (last.compressibility - last.reference_z) / last.compressibility_error
+        if z_sigma > 3.0:
+            msg += (f"; WARNING: Z of the last chunk = {last.compressibility:.2f} +- {last.compressibility_error:.2f}"
+                    f" is {z_sigma:.1f} sigma above the fluid EOS ({last.reference_z:.2f}): still aging?")
     res = ChainResult(packing=packing, tau_alpha=tau, n_tau=n_tau, sweeps=used, production_sweeps=prod,
                       counted_sweeps=counted, chunks=chunks, status=status, message=msg,
                       wall_time=time.perf_counter() - t0, cost_wall_time=sum(c["wall_time"] for c in chunks),
-                      delta=cur_delta, compressibility=last.compressibility if last else float("nan"), params=params)
+                      delta=cur_delta, compressibility=last.compressibility if last else float("nan"),
+                      z_sigma=z_sigma, params=params)
     if store is not None and status != STOPPED and not was_complete:
         store.finish_run(run_name, res.scalars())
     return res
@@ -338,6 +351,9 @@ def sample_chain(n: int, d: int, phi: float, samples: int, spacing_tau: float = 
     spacing, used, status = 0, eq.sweeps, eq.status
     cost = eq.cost_wall_time
     if eq.success:
+        # NOTE: a fixed spacing, decided before the segments run. Extending a segment until its F_s
+        # falls below 1/e would take the sample at a trajectory-dependent stopping time, which is
+        # not an equilibrium sample in general; a segment that decorrelated too little is flagged
         spacing = _round_up(spacing_tau * eq.tau_alpha)
         packs, names = [eq.packing], [eq.chunks[-1]["name"]]
         seg_kw = {k: eq_kw[k] for k in ("swap_fraction", "swap_window", "distribution", "skin", "checkpoint_every",
