@@ -40,21 +40,25 @@ PRESETS = {
     "demo": dict(n=256, d=3, phi_g=[0.58, 0.61, 0.63], p0=[1e-2, 10.0], samples=3, sweeps=300000, swap_window=0.2,
                  max_strain=0.2, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
                  dphi_p=1e-4, tol=1e-11, max_step=0.0),
-    # local: N = 1000 (the issue's example) costs ~13 core-hours with the measured cost model, so the
-    # 2-hour preset uses N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one
-    # N = 500 sample at P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS)
+    # local: N = 1000 (the 'central' preset) costs far more than 2 hours, so the 2-hour preset uses
+    # N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one N = 500 sample at
+    # P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS). The fidelity atlas finds d_eps =
+    # 2e-3 within one standard error of the paper's 1e-4 for the curve, nu, sigma_peak and the
+    # peak strain at both P0, but near jamming the paper's peak fit then fails (raw maximum)
     "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000,
                   swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session
     # on 2 cores and resumable; swap-MC sweeps per phi_g sized for >= 3 tau_alpha at N = 1000
     # (tau_alpha ~ 1.4e4, 6.2e4 sweeps at 0.60, 0.62, docs/swapmc.md; 0.63, 0.64 extrapolated x3.5
-    # per 0.01, checked per sample from F_s in the report); d_eps = 2e-3: the fidelity atlas
-    # (docs/aqs_fidelity.md) finds it within one standard error of the paper's 1e-4 for the curve,
-    # nu, eps_peak, sigma_peak and the breaking points at P0 = 10 (N = 128, eps <= 0.2) and for
-    # the curve at P0 = 1e-2 over the range it reached
+    # per 0.01, checked per sample from F_s in the report); d_eps = 5e-4: the cheapest step that
+    # the fidelity atlas (docs/aqs_fidelity.md, N = 128, 12 samples per P0, eps <= 0.2) finds
+    # within one standard error of the paper's 1e-4 for every observable at both P0 *with the
+    # paper's peak fit working* (at 1e-3 and 2e-3 the peak window holds too few points near
+    # jamming and eps_Y falls back to the raw maximum; 2e-3 still gives the curve, nu and the
+    # raw-max peak within errors at 6-7 % of the reference's cost)
     "central": dict(n=1000, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8,
-                    sweeps=[100000, 300000, 800000, 2500000], swap_window=0.2, max_strain=0.25, step=2e-3,
+                    sweeps=[100000, 300000, 800000, 2500000], swap_window=0.2, max_strain=0.25, step=5e-4,
                     phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-4, tol=1e-11,
                     max_step=0.0),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
