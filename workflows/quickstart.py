@@ -42,11 +42,15 @@ import numpy as np
 # sweeps cover >= 3 tau_alpha even for the slowest chain seen (1.5e5 left one at 2.8). Quench:
 # dphi0 = 1e-3 gave phi_j within 6e-4 (mostly < 1e-4) of dphi0 = 1e-4 from the same 8 states at a
 # third of the cost, far below the spread between samples (0.665-0.681); dphi_p = 1e-4 as fig3's
-# presets (the quench bisects onto P0 to 2 % anyway). AQS: fixed steps of 1e-3; adaptive steps
-# (1e-4 .. 2e-3) cost more here: near jamming an event comes every ~4e-4 of strain at N = 128.
+# presets (the quench bisects onto P0 to 2 % anyway). AQS: fixed steps of 2e-3, which the fidelity
+# atlas (docs/aqs_fidelity.md: N = 128, phi_g = 0.62 and 0.64, 12 samples per P0, eps <= 0.2) finds within
+# one standard error of the paper's 1e-4 for the averaged curve and nu at both P0 (the paper's peak
+# fit then lacks points: it worked in 3 of 4 groups at 1e-3, in 1 of 4 at 2e-3); 1e-3 took ~6.5
+# min, 2e-3 ~4 min on 2 free cores (README). Adaptive steps (1e-4 .. 2e-3) cost more here: near jamming an event comes every
+# ~4e-4 of strain at N = 128.
 PRESETS = {
     "small": dict(n=128, d=3, phi_g=[0.60, 0.62], sweeps=[80000, 200000], swap_window=0.2, p0=[1e-2, 10.0],
-                  samples=4, max_strain=0.25, step=1e-3, max_step=0.0, dphi0=1e-3, dphi_min=1e-6, dphi_p=1e-4,
+                  samples=4, max_strain=0.25, step=2e-3, max_step=0.0, dphi0=1e-3, dphi_min=1e-6, dphi_p=1e-4,
                   tol=1e-11, eps_min=1e-2, x=0.9, c=0.98, min_tau=3.0),
     # NOTE: one sample is noisy (single curves have stress drops); the ensemble presets average.
     "one": dict(n=128, d=3, phi_g=0.60, sweeps=3000, p0=1e-2, max_strain=0.25, step=1e-3, seed=0, dphi0=1e-4,
