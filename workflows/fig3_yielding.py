@@ -12,7 +12,9 @@ Presets (--preset; override any key with --set KEY=VALUE or --config FILE.toml):
           1e-4 (paper 1e-5: 3000 minimisations to reach P0 = 10) -- shows the pipeline
   demo  : N = 256, 3 samples x 3 phi_g x 2 P0, d_eps = 2e-3 (~20 min on 2 cores): the README's run
   local : N = 500, 6 samples per phi_g, phi_g = 0.60 ... 0.64, P0 = 1e-2 and 10, d_eps = 2e-3:
-          sized for one 2-core machine in about 2 hours (N = 1000 would need ~13 core-hours)
+          sized for one 2-core machine in about 2 hours
+  central: N = 1000, 8 samples per phi_g, swap-MC sweeps per phi_g for >= 3 tau_alpha, d_eps = 5e-4
+          (issue 17's headline run; --estimate-only: 20 core-hours by the cost model, likely more)
   paper : N = 8000, 96 samples per phi_g, d_eps = 1e-4 (the paper's Fig. 3): a cluster job
 
 Outputs in --out: prep/*.h5 (one swap-MC preparation per (phi_g, seed)), samples/*.h5 (one store per sample), fig3a_stress_strain.png,
