@@ -141,3 +141,26 @@ def test_ideal_gas_voronoi_variance_linear_in_n(d):
     assert 0.3 * vbar**2 < vf.dv2 < 1.5 * vbar**2
     assert 0 < vf.dv2_err < 0.5 * vf.dv2
     assert vf.phi == pytest.approx(0.4)
+
+
+def test_lammps_garbage_in_an_empty_cell_is_zeroed_even_if_nan(monkeypatch):
+    """LAMMPS leaves the entry of an empty power cell uninitialised; a CI run once got NaN there,
+    which a plain "sum rule broken" test (abs(...) > tol) let through. The backend must zero it."""
+    m, dim = 4, 3
+    g = np.stack(np.meshgrid(*[np.arange(m)] * dim, indexing="ij"), -1).reshape(-1, dim) + 0.5
+    pos = np.vstack([g, g[:1] + 0.02])
+    dia = np.r_[np.full(len(g), 1.0), 0.2]
+    dia[0] = 1.3
+    p = Packing(pos, dia, np.full(dim, float(m)), tilt=[0.5, 0, 0])
+    rv = RadicalVoronoi(backend="lammps", check_sum=None)
+    real = rv._lammps
+
+    def garbage(pk):
+        v = real(pk)
+        v[len(g)] = np.nan
+        return v
+
+    monkeypatch.setattr(rv, "_lammps", garbage)
+    r = rv.compute(p)
+    assert np.isfinite(r.volumes).all() and r.volumes[len(g)] == 0.0 and r.empty.tolist() == [len(g)]
+    assert abs(r.volumes.sum() / p.volume - 1.0) < 1e-12

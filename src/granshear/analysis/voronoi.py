@@ -282,10 +282,11 @@ class RadicalVoronoi(Compute):
         self._setup_time = 0.0
         if self.backend == "lammps":
             vol = self._lammps(packing)
-            if abs(vol.sum() / packing.volume - 1.0) > 1e-12:
+            if not abs(vol.sum() / packing.volume - 1.0) <= 1e-12:  # NaN-safe: garbage may be NaN
                 # NOTE: measured here: LAMMPS' entries for particles with an empty power cell are
-                # intermittently garbage (uninitialised), which breaks the sum rule; they are
-                # found geometrically and set to 0 (exact, see the module docstring).
+                # intermittently garbage (uninitialised; NaN seen once in a CI run, which the
+                # earlier "> 1e-12" test let through), which breaks the sum rule; they are found
+                # geometrically and set to 0 (exact, see the module docstring).
                 empty = empty_power_cells(packing)
                 if empty.size:
                     vol[empty] = 0.0
