@@ -104,22 +104,12 @@ def with_shared_preps(tasks: list, out: Path, run) -> list:
     return [dict(t, prep=str(out / "prep" / f"{prep_key(t)}.h5")) if prep_key(t) in todo else t for t in tasks]
 
 
-def sweeps_for(p: dict) -> dict:
-    """Swap-MC production sweeps per phi_g: ``sweeps`` is one number for every phi_g or a list
-    with one value per phi_g (deeper states relax more slowly: tau_alpha grows ~4x per 0.01 of
-    phi_g above 0.60, docs/swapmc.md)."""
-    sw = p["sweeps"]
-    if isinstance(sw, (list, tuple)):
-        if len(sw) != len(p["phi_g"]):
-            raise SystemExit(f"error: sweeps ({list(sw)}) needs one value per phi_g ({list(p['phi_g'])}), or one number")
-        return dict(zip(p["phi_g"], sw))
-    return {pg: sw for pg in p["phi_g"]}
-
-
 def tasks_for(p: dict) -> list:
     """One task of `granshear.pipeline.sample_task` per (P0, phi_g, seed); ``max_step`` > 0 =
     event-resolved adaptive AQS steps between ``step`` and it (0: the paper's fixed steps)."""
-    sweeps = sweeps_for(p)
+    from granshear.workflow import sweeps_per_phi_g
+
+    sweeps = sweeps_per_phi_g(p)
     adaptive = {} if not p.get("max_step") else dict(max_step=p["max_step"])
     if adaptive and not p["step"] <= p["max_step"] <= p["max_strain"]:
         raise SystemExit(f"error: max_step ({p['max_step']:g}) must lie between step ({p['step']:g}) and "

@@ -67,12 +67,13 @@ def is_ensemble(p: dict) -> bool:
 
 def tasks_for(p: dict) -> list:
     """One task of `granshear.pipeline.sample_task` per (P0, phi_g, seed)."""
-    if len(p["sweeps"]) != len(p["phi_g"]):
-        raise SystemExit(f"error: sweeps ({p['sweeps']}) needs one value per phi_g ({p['phi_g']})")
+    from granshear.workflow import sweeps_per_phi_g
+
+    sweeps = sweeps_per_phi_g(p)
     adaptive = {} if p["max_step"] <= 0 else dict(max_step=p["max_step"])
     tasks = []
     for p0 in p["p0"]:
-        for pg, sw in zip(p["phi_g"], p["sweeps"]):
+        for pg, sw in sweeps.items():
             for s in range(p["samples"]):
                 tasks.append(dict(key=f"P{p0:g}_phig{pg:g}_s{s}", n=p["n"], d=p["d"], phi_g=pg, sweeps=sw,
                                   swap_window=p["swap_window"], p0=p0, max_strain=p["max_strain"], step=p["step"],

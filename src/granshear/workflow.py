@@ -195,6 +195,18 @@ def _fmt(v):
     return str(v)
 
 
+def sweeps_per_phi_g(p: dict) -> dict:
+    """Swap-MC production sweeps per phi_g of a scene's parameters: ``sweeps`` is one number for
+    every phi_g or a list with one value per phi_g (deeper states relax more slowly: tau_alpha
+    grows ~4x per 0.01 of phi_g above 0.60, docs/swapmc.md); a list of another length is an error."""
+    sw = p["sweeps"]
+    if isinstance(sw, (list, tuple)):
+        if len(sw) != len(p["phi_g"]):
+            raise SystemExit(f"error: sweeps ({list(sw)}) needs one value per phi_g ({list(p['phi_g'])}), or one number")
+        return dict(zip(p["phi_g"], sw))
+    return {pg: sw for pg in p["phi_g"]}
+
+
 def run_scene(main, argv=None) -> int:
     """Run a scene's ``main`` as a command: errors about stored data (`StoreError`: a run of other
     parameters, a store locked by another process, a corrupt file; `ResumeMismatchError`: a
