@@ -134,3 +134,31 @@ def test_too_close_samples_are_flagged():
     s = sample_chain(64, 3, 0.50, 3, 0.2, 3.0, seed=2, **{k: v for k, v in SC.items() if k != "checkpoint_every"})
     assert s.status == 3 and not s.success and not s.independent
     assert np.all(s.fs_between > np.exp(-1)) and "NOT decorrelated" in s.message
+
+
+def test_stationarity_check_flags_drift_and_needs_two_chunks():
+    from granshear.swapmc import stationarity
+
+    c = lambda z, e: dict(compressibility=z, compressibility_error=e)  # noqa: E731
+    assert stationarity([c(20.0, 0.1)], 3.0)[0] is False  # one chunk: nothing to compare
+    ok, drift, msg = stationarity([c(20.0, 0.1), c(20.2, 0.1)], 3.0)
+    assert ok and drift == pytest.approx(0.2 / math.hypot(0.1, 0.1))
+    ok, drift, msg = stationarity([c(20.0, 0.1), c(19.0, 0.1)], 3.0)  # aging: Z relaxing down
+    assert not ok and drift < -3 and "allowed 3" in msg
+    assert stationarity([c(20.0, 0.0), c(20.0, 0.0)], 3.0)[0] is False  # no error bars
+
+
+def test_stationary_chain_has_two_agreeing_chunks_or_says_why_not():
+    """stationary_sigma: an equilibrium fluid (phi = 0.50) passes with >= 2 chunks whose Z
+    agree; an impossible tolerance runs into max_sweeps and says 'NOT stationary', never success."""
+    r = equilibrate_until(64, 3, 0.50, 3.0, seed=4, stationary_sigma=3.0, **KW)
+    assert r.success and len(r.chunks) >= 2 and abs(r.z_drift_sigma) <= 3.0 and "stationary" in r.message
+    plain = equilibrate_until(64, 3, 0.50, 3.0, seed=4, **KW)
+    strip = lambda cs: [(c["seed"], c["sweeps"], c["compressibility"]) for c in cs]  # noqa: E731
+    assert len(r.chunks) >= len(plain.chunks)  # the same chain, continued until stationary
+    assert strip(r.chunks[:len(plain.chunks)]) == strip(plain.chunks)
+    bad = equilibrate_until(64, 3, 0.50, 3.0, seed=4, stationary_sigma=1e-9, swap_window=0.2, tune_sweeps=1000,
+                            first_sweeps=1000, max_sweeps=6000)
+    assert bad.status == 1 and not bad.success and "NOT stationary" in bad.message
+    with pytest.raises(ValueError, match="stationary_sigma"):
+        equilibrate_until(64, 3, 0.50, 3.0, stationary_sigma=-1.0)

@@ -142,3 +142,42 @@ def test_quickstart_ensemble_tiny(tmp_path):
     with pytest.raises(SystemExit, match="other parameters"):
         quickstart.main(args + ["--set", "max_strain=0.02"])
     assert quickstart.main(["--estimate-only"]) == 0 and quickstart.main(["--preset", "one", "--estimate-only"]) == 0
+
+
+def test_min_tau_preparation_is_a_stationary_chain_shared_and_checked(tmp_path):
+    """A task with min_tau prepares by `equilibrate_until` (chunks until >= min_tau tau_alpha of
+    F_s and Z stationary over the last two chunks): the sample starts from the chain's last
+    chunk, bit for bit the chain run alone; a sample sharing the preparation copies every chunk
+    and equals the one that ran it; a store prepared without min_tau is refused for a min_tau
+    task (and the other way round), and a chain that cannot reach min_tau is refused loudly."""
+    from granshear.pipeline import STATIONARY_SIGMA, prepare_task
+    from granshear.swapmc import equilibrate_until
+
+    base = dict(n=32, d=3, phi_g=0.50, sweeps=500, seed=2, swap_window=0.2, min_tau=3.0, max_strain=0.004,
+                step=2e-3, dphi0=1e-3, dphi_min=1e-5, dphi_p=1e-3)
+    prep = prepare_task(dict(key="p", **{k: base[k] for k in ("n", "d", "phi_g", "sweeps", "seed", "swap_window",
+                                                              "min_tau")}), tmp_path / "p.h5")
+    assert prep["n_tau"] >= 3.0 and prep["lasted_many_tau"] and abs(prep["z_drift_sigma"]) <= STATIONARY_SIGMA
+    chain = equilibrate_until(32, 3, 0.50, 3.0, 2, swap_window=0.2, first_sweeps=500, max_sweeps=4000,
+                              stationary_sigma=STATIONARY_SIGMA)
+    assert chain.success and len(chain.chunks) >= 2 and chain.n_tau == prep["n_tau"]
+    own = sample_task(dict(base, key="a"), tmp_path / "a.h5")
+    shared = sample_task(dict(base, key="b", prep=str(tmp_path / "p.h5")), tmp_path / "b.h5")
+    sa, sb = Store(tmp_path / "a.h5", create=False), Store(tmp_path / "b.h5", create=False)
+    last = sa.run_attrs("swapmc")["result"]["chunks"][-1]
+    np.testing.assert_array_equal(sa.read_packing(last).positions, chain.packing.positions)
+    np.testing.assert_array_equal(sb.read_packing(last).positions, chain.packing.positions)
+    assert sa.read_run_packing("quench", "start").positions.tobytes() == chain.packing.positions.tobytes()
+    assert shared["phi_j"] == own["phi_j"] and shared["stress_max"] == own["stress_max"]
+    assert sa.run_attrs("sample")["params"]["min_tau"] == 3.0 and own["n_tau"] >= 3.0
+    # a plain (fixed-sweeps) sample store is not a chain, and a chain store is not a plain one
+    plain = dict(base, key="c")
+    plain.pop("min_tau")
+    sample_task(plain, tmp_path / "c.h5")
+    for task, path in ((dict(base, key="c"), "c.h5"), (plain, "a.h5")):
+        with pytest.raises((ValueError, FileExistsError)):
+            sample_task(task, tmp_path / path)
+    # too few sweeps allowed: refused with the chain's message, nothing used silently
+    with pytest.raises(RuntimeError, match="not equilibrated.*NOT"):
+        prepare_task(dict(n=32, d=3, phi_g=0.55, sweeps=100, seed=1, min_tau=50.0, max_sweeps=400),
+                     tmp_path / "short.h5")

@@ -13,8 +13,9 @@ Presets (--preset; override any key with --set KEY=VALUE or --config FILE.toml):
   demo  : N = 256, 3 samples x 3 phi_g x 2 P0, d_eps = 2e-3 (~20 min on 2 cores): the README's run
   local : N = 500, 6 samples per phi_g, phi_g = 0.60 ... 0.64, P0 = 1e-2 and 10, d_eps = 2e-3:
           sized for one 2-core machine in about 2 hours
-  central: N = 1000, 8 samples per phi_g, swap-MC sweeps per phi_g for >= 3 tau_alpha, d_eps = 5e-4
-          (issue 17's headline run; --estimate-only: 20 core-hours by the cost model, likely more)
+  central: N = 1000, 8 samples per phi_g, swap MC until >= 3 tau_alpha (F_s) with Z stationary,
+          d_eps = 5e-4 at P0 = 1e-2 and 2e-3 at P0 = 10 (issue 17's headline run, many sessions
+          on 2 cores; see docs/workflows.md for its measured cost)
   paper : N = 8000, 96 samples per phi_g, d_eps = 1e-4 (the paper's Fig. 3): a cluster job
 
 Outputs in --out: prep/*.h5 (one swap-MC preparation per (phi_g, seed)), samples/*.h5 (one store per sample), fig3a_stress_strain.png,
@@ -51,18 +52,20 @@ PRESETS = {
                   swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session
-    # on 2 cores and resumable; swap-MC sweeps per phi_g sized for >= 3 tau_alpha at N = 1000
-    # (tau_alpha ~ 1.4e4, 6.2e4 sweeps at 0.60, 0.62, docs/swapmc.md; 0.63, 0.64 extrapolated x3.5
-    # per 0.01, checked per sample from F_s in the report); d_eps = 5e-4: the cheapest step that
-    # the fidelity atlas (docs/aqs_fidelity.md, N = 128, 12 samples per P0, eps <= 0.2) finds
-    # within one standard error of the paper's 1e-4 for every observable at both P0 *with the
-    # paper's peak fit working* (at 1e-3 and 2e-3 the peak window holds too few points near
-    # jamming and eps_Y falls back to the raw maximum; 2e-3 still gives the curve, nu and the
-    # raw-max peak within errors at 6-7 % of the reference's cost)
+    # on 2 cores and resumable. Swap MC: min_tau = 3, i.e. every preparation runs in chunks until
+    # it covers >= 3 tau_alpha measured from its own F_s AND its Z is stationary over the last two
+    # chunks (the aging caveat of docs/swapmc.md); the first chunk's sweeps per phi_g are ~2 tau_alpha
+    # at N = 1000 (tau_alpha ~ 1.4e4, 6.2e4 sweeps at 0.60, 0.62, docs/swapmc.md; 0.63, 0.64
+    # extrapolated x3.5 per 0.01), the chain tops them up. AQS step per P0 from the fidelity atlas
+    # (docs/aqs_fidelity.md, N = 128, 12 samples per P0, eps <= 0.2): 5e-4 near jamming, the
+    # cheapest step within one standard error of the paper's 1e-4 for every observable *with the
+    # paper's peak fit working* (at 1e-3 and 2e-3 the peak window holds too few points and eps_Y
+    # falls back to the raw maximum); 2e-3 at P0 = 10, where it is within 1 SE for every
+    # observable, fit included, at 5-6 % of the reference's wall time
     "central": dict(n=1000, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8,
-                    sweeps=[100000, 300000, 800000, 2500000], swap_window=0.2, max_strain=0.25, step=5e-4,
-                    phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-4, tol=1e-11,
-                    max_step=0.0),
+                    sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
+                    step=[5e-4, 2e-3], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
+                    dphi_p=1e-4, tol=1e-11, max_step=0.0),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
                   sweeps=100000, max_strain=0.5, step=1e-4, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0),
@@ -107,21 +110,26 @@ def with_shared_preps(tasks: list, out: Path, run) -> list:
 def tasks_for(p: dict) -> list:
     """One task of `granshear.pipeline.sample_task` per (P0, phi_g, seed); ``max_step`` > 0 =
     event-resolved adaptive AQS steps between ``step`` and it (0: the paper's fixed steps)."""
-    from granshear.workflow import sweeps_per_phi_g
+    from granshear.workflow import per_item, sweeps_per_phi_g
 
     sweeps = sweeps_per_phi_g(p)
+    steps = per_item(p, "step", "p0")  # (one step, or one per P0: the atlas certifies different ones)
     adaptive = {} if not p.get("max_step") else dict(max_step=p["max_step"])
-    if adaptive and not p["step"] <= p["max_step"] <= p["max_strain"]:
-        raise SystemExit(f"error: max_step ({p['max_step']:g}) must lie between step ({p['step']:g}) and "
+    if adaptive and not all(st <= p["max_step"] <= p["max_strain"] for st in steps.values()):
+        raise SystemExit(f"error: max_step ({p['max_step']:g}) must lie between step ({p['step']}) and "
                          f"max_strain ({p['max_strain']:g}), or be 0 for fixed steps")
+    # min_tau > 0: each preparation runs swap MC in chunks (the first `sweeps` long) until it
+    # covers min_tau tau_alpha measured from F_s and its Z is stationary (pipeline.sample_task)
+    chain = {} if not p.get("min_tau") else dict(min_tau=float(p["min_tau"]))
     tasks = []
-    for p0 in p["p0"]:
-        for pg in p["phi_g"]:
-            for s in range(p["samples"]):
+    # (seed outermost: a run stopped early has the same number of samples in every group)
+    for s in range(p["samples"]):
+        for p0 in p["p0"]:
+            for pg in p["phi_g"]:
                 tasks.append(dict(key=f"P{p0:g}_phig{pg:g}_s{s}", n=p["n"], d=p["d"], phi_g=pg, sweeps=sweeps[pg],
                                   swap_window=p.get("swap_window"),
-                                  p0=p0, max_strain=p["max_strain"], step=p["step"], seed=s, tol=p["tol"],
-                                  dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive))
+                                  p0=p0, max_strain=p["max_strain"], step=steps[p0], seed=s, tol=p["tol"],
+                                  dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive, **chain))
     return tasks
 
 

@@ -21,42 +21,101 @@ __all__ = ["sample_task", "prepare_task", "SAMPLE_DEFAULTS", "PREP_KEYS"]
 SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
-    max_step=None,
+    max_step=None, min_tau=None, max_sweeps=None,
 )
 # NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
 # `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
 # without it stores exactly the parameters it stored before and finished samples of older runs
 # are still reused.
-_OPTIONAL_NONE = ("max_step",)
+# min_tau (None = a fixed number of sweeps; a number = swap MC in chunks until the production
+# covers that many tau_alpha measured from F_s *and* Z is stationary over the last two chunks,
+# `granshear.swapmc.equilibrate_until`, the first chunk ``sweeps`` long, all at most
+# ``max_sweeps``, default MAX_SWEEPS_FACTOR * sweeps) is optional in the same way.
+_OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps")
+#: the stationarity check of a min_tau preparation: Z of the last two chunks within this many
+#: combined error bars (recorded with the chain)
+STATIONARY_SIGMA = 3.0
+#: default bound on a min_tau preparation's sweeps, in units of ``sweeps``
+MAX_SWEEPS_FACTOR = 8
 
 
 def _recorded(t: dict) -> dict:
     """The task as recorded on the ``sample`` run (optional keys left out while None)."""
     return {k: v for k, v in t.items() if not (k in _OPTIONAL_NONE and v is None)}
 #: the task keys that fix the swap-MC preparation (samples equal in these share one state)
-PREP_KEYS = ("n", "d", "phi_g", "sweeps", "seed", "swap_fraction", "swap_window")
+PREP_KEYS = ("n", "d", "phi_g", "sweeps", "seed", "swap_fraction", "swap_window", "min_tau", "max_sweeps")
+
+
+def _max_sweeps(t: dict) -> int:
+    return int(t["max_sweeps"]) if t["max_sweeps"] is not None else MAX_SWEEPS_FACTOR * int(t["sweeps"])
 
 
 def _swapmc_params(t: dict) -> dict:
-    """The swap-MC run parameters a task implies (as `equilibrate` stores them)."""
+    """The swap-MC run parameters a task implies (as `equilibrate`, or with ``min_tau``
+    `equilibrate_until`, stores them)."""
+    if t.get("min_tau") is not None:
+        return dict(n=int(t["n"]), d=int(t["d"]), phi=float(t["phi_g"]), seed=int(t["seed"]),
+                    min_tau=float(t["min_tau"]), swap_fraction=float(t["swap_fraction"]), swap_window=t["swap_window"],
+                    first_sweeps=int(t["sweeps"]), max_sweeps=_max_sweeps(t), stationary_sigma=STATIONARY_SIGMA)
     return dict(n=int(t["n"]), d=int(t["d"]), phi=float(t["phi_g"]), sweeps=int(t["sweeps"]), seed=int(t["seed"]),
                 swap_fraction=float(t["swap_fraction"]), swap_window=t["swap_window"])
 
 
-def _equilibrate_into(st, t: dict):
-    from .swapmc import equilibrate
+def _swapmc_kind(t: dict) -> str:
+    return "swapmc_chain" if t.get("min_tau") is not None else "swapmc"
 
-    return equilibrate(t["n"], t["d"], float(t["phi_g"]), int(t["sweeps"]), seed=int(t["seed"]),
-                       swap_fraction=t["swap_fraction"], swap_window=t["swap_window"], store=st, run_name="swapmc",
-                       checkpoint_every=max(10, (int(t["sweeps"]) // 10) // 10 * 10), resume=True).packing
+
+def _swapmc_runs(st) -> list:
+    """The store runs that make up the preparation: ``swapmc`` and, for a chain, its chunks."""
+    a = st.run_attrs("swapmc")
+    if a.get("kind") != "swapmc_chain":
+        return ["swapmc"]
+    return ["swapmc"] + list((a.get("result") or {}).get("chunks") or [])
+
+
+def _swapmc_start(st, t: dict):
+    """The prepared packing (a chain: its last chunk's final state). A min_tau chain that did not
+    reach min_tau or stationarity is refused with its message, never used silently."""
+    a = st.run_attrs("swapmc")
+    if a.get("kind") != "swapmc_chain":
+        return st.read_packing("swapmc")
+    r = a["result"]
+    if r.get("status") != 0:
+        raise RuntimeError(f"{st.path}: swap-MC preparation not equilibrated: {r.get('message')}")
+    return st.read_packing(r["chunks"][-1])
+
+
+def _swapmc_summary(st) -> dict:
+    a = st.run_attrs("swapmc")["result"]
+    out = dict(compressibility=a.get("compressibility"), n_tau=a.get("n_tau"), lasted_many_tau=a.get("lasted_many_tau"))
+    if st.run_attrs("swapmc").get("kind") == "swapmc_chain":
+        out.update(lasted_many_tau=a.get("status") == 0, tau_alpha=a.get("tau_alpha"), swap_sweeps=a.get("sweeps"),
+                   z_sigma=a.get("z_sigma"), z_drift_sigma=a.get("z_drift_sigma"), swapmc_message=a.get("message"))
+    return out
+
+
+def _equilibrate_into(st, t: dict):
+    from .swapmc import equilibrate, equilibrate_until
+
+    every = max(10, (int(t["sweeps"]) // 10) // 10 * 10)
+    if t.get("min_tau") is None:
+        return equilibrate(t["n"], t["d"], float(t["phi_g"]), int(t["sweeps"]), seed=int(t["seed"]),
+                           swap_fraction=t["swap_fraction"], swap_window=t["swap_window"], store=st, run_name="swapmc",
+                           checkpoint_every=every, resume=True).packing
+    equilibrate_until(t["n"], t["d"], float(t["phi_g"]), float(t["min_tau"]), int(t["seed"]),
+                      swap_fraction=t["swap_fraction"], swap_window=t["swap_window"], first_sweeps=int(t["sweeps"]),
+                      max_sweeps=_max_sweeps(t), stationary_sigma=STATIONARY_SIGMA, store=st, run_name="swapmc",
+                      checkpoint_every=every)
+    return _swapmc_start(st, t)
 
 
 def _complete_swapmc(st, t: dict) -> bool:
     """True if store ``st`` holds a complete swap-MC run made with the parameters of task ``t``."""
     if not (st.has_run("swapmc") and st.run_attrs("swapmc").get("complete")):
         return False
-    old = st.run_attrs("swapmc")["params"]
-    return all(old.get(k) == v for k, v in _swapmc_params(t).items())
+    a = st.run_attrs("swapmc")
+    old = a["params"]
+    return a.get("kind") == _swapmc_kind(t) and all(old.get(k) == v for k, v in _swapmc_params(t).items())
 
 
 def prepare_task(task: dict, path) -> dict:
@@ -70,18 +129,17 @@ def prepare_task(task: dict, path) -> dict:
     if t["phi_g"] is None:
         raise ValueError("prepare_task needs phi_g (a swap-MC preparation)")
     st = Store(path)
+    rec = _recorded({k: t[k] for k in PREP_KEYS})
     if st.has_run("sample"):  # a finished (or started) preparation: only with these parameters
-        st.require_params("sample", {k: t[k] for k in PREP_KEYS}, kind="prepare")
+        st.require_params("sample", rec, kind="prepare")
     _check_swapmc(st, t)
     t0, c0 = time.perf_counter(), time.process_time()
     if not _complete_swapmc(st, t):
         _equilibrate_into(st, t)
-    a = st.run_attrs("swapmc")["result"]
-    summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], n=t["n"], d=t["d"],
-                   compressibility=a.get("compressibility"), n_tau=a.get("n_tau"),
-                   lasted_many_tau=a.get("lasted_many_tau"), wall_time=time.perf_counter() - t0,
-                   cpu_time=time.process_time() - c0)
-    st.create_run("sample", "prepare", {k: t[k] for k in PREP_KEYS}, overwrite=st.has_run("sample"))
+    _swapmc_start(st, t)  # (a chain that is not equilibrated: refused here, with its message)
+    summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], n=t["n"], d=t["d"], **_swapmc_summary(st),
+                   wall_time=time.perf_counter() - t0, cpu_time=time.process_time() - c0)
+    st.create_run("sample", "prepare", rec, overwrite=st.has_run("sample"))
     st.finish_run("sample", summary)
     return summary
 
@@ -89,7 +147,7 @@ def prepare_task(task: dict, path) -> dict:
 def _check_swapmc(st, t: dict):
     """Refuse a stored swap-MC stage made with other parameters than task ``t`` (keys listed)."""
     if t["phi_g"] is not None and st.has_run("swapmc"):
-        st.require_params("swapmc", _swapmc_params(t), kind="swapmc", only_stored=True)
+        st.require_params("swapmc", _swapmc_params(t), kind=_swapmc_kind(t), only_stored=True)
 
 
 def _check_stages(st, t: dict):
@@ -102,7 +160,7 @@ def _check_stages(st, t: dict):
         if t["phi_g"] is None:
             start = random_packing(t["n"], t["d"], t["phi_start"], seed=t["seed"])
         elif _complete_swapmc(st, t):
-            start = st.read_packing("swapmc")
+            start = _swapmc_start(st, t)
         _check_quench(st, t, start)
     if st.has_run("shear"):
         a = st.require_params("shear", dict(step=t["step"], k_v=t["k_v"]), kind="aqs", only_stored=True)
@@ -161,17 +219,16 @@ def sample_task(task: dict, path) -> dict:
         summary["preparation"] = f"random at phi = {t['phi_start']}"
     else:
         if _complete_swapmc(st, t):
-            start = st.read_packing("swapmc")
+            start = _swapmc_start(st, t)
         else:
             prep = Store(t["prep"], create=False) if t["prep"] and Path(t["prep"]).is_file() else None
             if prep is not None and _complete_swapmc(prep, t):
-                st.copy_run_from(prep, "swapmc")  # the shared preparation (same chain)
-                start = st.read_packing("swapmc")
+                for name in _swapmc_runs(prep):  # the shared preparation (same chain)
+                    st.copy_run_from(prep, name)
+                start = _swapmc_start(st, t)
             else:
                 start = _equilibrate_into(st, t)
-        a = st.run_attrs("swapmc")["result"]
-        summary.update(compressibility=a.get("compressibility"), n_tau=a.get("n_tau"),
-                       lasted_many_tau=a.get("lasted_many_tau"), preparation=f"swap MC at phi_g = {t['phi_g']}")
+        summary.update(**_swapmc_summary(st), preparation=f"swap MC at phi_g = {t['phi_g']}")
 
     # -- quench
     if st.has_run("quench"):

@@ -195,16 +195,23 @@ def _fmt(v):
     return str(v)
 
 
+def per_item(p: dict, key: str, over: str) -> dict:
+    """``p[key]`` per element of the list ``p[over]``: one number for all of them or a list with
+    one value each (e.g. swap-MC ``sweeps`` per ``phi_g``, the AQS ``step`` per ``p0``); a list
+    of another length is an error naming both."""
+    v = p[key]
+    if isinstance(v, (list, tuple)):
+        if len(v) != len(p[over]):
+            raise SystemExit(f"error: {key} ({list(v)}) needs one value per {over} ({list(p[over])}), or one number")
+        return dict(zip(p[over], v))
+    return {x: v for x in p[over]}
+
+
 def sweeps_per_phi_g(p: dict) -> dict:
     """Swap-MC production sweeps per phi_g of a scene's parameters: ``sweeps`` is one number for
     every phi_g or a list with one value per phi_g (deeper states relax more slowly: tau_alpha
     grows ~4x per 0.01 of phi_g above 0.60, docs/swapmc.md); a list of another length is an error."""
-    sw = p["sweeps"]
-    if isinstance(sw, (list, tuple)):
-        if len(sw) != len(p["phi_g"]):
-            raise SystemExit(f"error: sweeps ({list(sw)}) needs one value per phi_g ({list(p['phi_g'])}), or one number")
-        return dict(zip(p["phi_g"], sw))
-    return {pg: sw for pg in p["phi_g"]}
+    return per_item(p, "sweeps", "phi_g")
 
 
 def run_scene(main, argv=None) -> int:

@@ -8,7 +8,7 @@ with its error bar, acceptances per move kind and the MSD / F_s(k, t) / tau_alph
 `sample_chain` draws samples spaced by tau_alpha from one chain (`chain.py`).
 Time is measured in sweeps (N attempted moves of either kind); lengths in mean diameters.
 """
-from .chain import ChainResult, ChainSamples, equilibrate_until, sample_chain  # noqa: F401
+from .chain import ChainResult, ChainSamples, equilibrate_until, sample_chain, stationarity  # noqa: F401
 from .driver import SwapMCResult, equilibrate, tuned_run  # noqa: F401
 from .grow import grow  # noqa: F401
 from .state import MCState  # noqa: F401

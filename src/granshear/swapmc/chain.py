@@ -33,7 +33,7 @@ from .driver import CHECKPOINT_EVERY, CHECKPOINT_SECONDS, _check_int, equilibrat
 from .state import DEFAULT_SKIN
 from .tuning import TUNE_BLOCK
 
-__all__ = ["equilibrate_until", "sample_chain", "ChainResult", "ChainSamples", "INDEPENDENT_FS"]
+__all__ = ["equilibrate_until", "sample_chain", "stationarity", "ChainResult", "ChainSamples", "INDEPENDENT_FS"]
 
 #: consecutive samples count as independent when F_s(k_peak) between them is below this (= the
 #: tau_alpha criterion)
@@ -101,6 +101,8 @@ class ChainResult(_Status):
         (``stop_after``: call again to resume)
     wall_time : this call; cost_wall_time : the chunks' own wall times (what the chain cost)
     delta, compressibility : of the last chunk (production delta kept along the chain)
+    z_drift_sigma : Z drift between the last two chunks in combined error bars (with
+        ``stationary_sigma``; nan otherwise)
     z_sigma : (Z of the last chunk - fluid EOS) / its error bar. Informative, not a criterion
         (the EOS is an extrapolation at deep phi), but a chain still aging at high pressure
         shows here: its F_s relaxes faster than in equilibrium, so tau_alpha is underestimated
@@ -121,11 +123,12 @@ class ChainResult(_Status):
     delta: float
     compressibility: float
     z_sigma: float = float("nan")
+    z_drift_sigma: float = float("nan")
     params: dict = field(default_factory=dict)
 
     def scalars(self) -> dict:
         keys = ["tau_alpha", "n_tau", "sweeps", "production_sweeps", "counted_sweeps", "status", "message",
-                "cost_wall_time", "delta", "compressibility", "z_sigma"]
+                "cost_wall_time", "delta", "compressibility", "z_sigma", "z_drift_sigma"]
         out = {k: getattr(self, k) for k in keys}
         out["chunks"] = [c["name"] for c in self.chunks]
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
@@ -170,6 +173,27 @@ class ChainSamples(_Status):
         return out
 
 
+def stationarity(chunks: list, sigma: float):
+    """Whether the last two chunks of a chain look stationary: (ok, z_drift_sigma, message).
+
+    The compressibility Z of the last chunk is compared with that of the one before it (both
+    with their jackknife errors): a chain still aging from the grown state (docs/swapmc.md,
+    "Samples from one chain": Z above the fluid EOS, relaxing down) shows a drift. ``ok`` when
+    |Z_k - Z_{k-1}| <= sigma * sqrt(e_k^2 + e_{k-1}^2); False (and drift nan) with fewer than
+    two chunks or without error bars.
+    """
+    if len(chunks) < 2:
+        return False, float("nan"), "one chunk only: no drift measured"
+    a, b = chunks[-2], chunks[-1]
+    err = math.hypot(a["compressibility_error"], b["compressibility_error"])
+    if not (err > 0 and math.isfinite(err)):
+        return False, float("nan"), "no error bars on Z"
+    drift = (b["compressibility"] - a["compressibility"]) / err
+    ok = abs(drift) <= sigma
+    return ok, drift, (f"Z {a['compressibility']:.3f} -> {b['compressibility']:.3f} over the last two chunks "
+                       f"({drift:+.1f} sigma, allowed {sigma:g})")
+
+
 def _record(store, name, kind, params, overwrite):
     """Open (or check) the chain-level record ``name``; True if it is already complete."""
     if store is None:
@@ -197,7 +221,8 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
                       skin: float = DEFAULT_SKIN, store=None, run_name: Optional[str] = None,
                       checkpoint_every: Optional[int] = CHECKPOINT_EVERY,
                       checkpoint_seconds: Optional[float] = CHECKPOINT_SECONDS, overwrite: bool = False,
-                      progress=None, stop_after: Optional[int] = None) -> ChainResult:
+                      progress=None, stop_after: Optional[int] = None,
+                      stationary_sigma: Optional[float] = None) -> ChainResult:
     """Swap MC at ``phi`` until the production covers ``min_tau`` tau_alpha (or ``max_sweeps``).
 
     Chunk 0: ``tune_sweeps`` (default as `equilibrate`: max(100, first_sweeps // 5)) of tuning,
@@ -224,9 +249,17 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
     killed chunk from its last checkpoint, finished ones are read back) and gives the same chain
     bit for bit; other parameters -> ValueError unless ``overwrite=True`` (replaces every chunk).
     ``stop_after``: stop (at a checkpoint) once the chain ran that many sweeps; status 2.
+
+    ``stationary_sigma`` (None: off): the stationarity check against the aging caveat. Reaching
+    min_tau is then not enough: the last two chunks must also agree in Z within that many
+    combined error bars (`stationarity`); while they do not (or there is only one chunk), one
+    more chunk of one tau_alpha is run. Reaching max_sweeps before that is status 1 ("not
+    stationary"). ``z_drift_sigma`` in the result is the last drift measured.
     """
     t0 = time.perf_counter()
     min_tau = _positive(min_tau, "min_tau (tau_alpha to cover, > 0)")
+    if stationary_sigma is not None:
+        stationary_sigma = _positive(stationary_sigma, "stationary_sigma (allowed Z drift in error bars, > 0)")
     first_sweeps = _check_int(first_sweeps, "first_sweeps", 1)
     seed = _check_int(seed, "seed", 0)
     if tune_sweeps is None:
@@ -242,6 +275,8 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
                   swap_window=swap_window, first_sweeps=first_sweeps, tune_sweeps=tune_sweeps, max_sweeps=max_sweeps,
                   delta0=float(delta), target_acceptance=float(target_acceptance),
                   distribution=None if distribution is None else distribution.params())
+    if stationary_sigma is not None:  # (recorded only when set: chains stored before stay reusable)
+        params["stationary_sigma"] = stationary_sigma
     was_complete = _record(store, run_name, "swapmc_chain", params, overwrite)
     common = dict(swap_fraction=swap_fraction, swap_window=swap_window, distribution=distribution, skin=skin,
                   target_acceptance=target_acceptance, checkpoint_every=checkpoint_every,
@@ -251,6 +286,7 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
     packing, cur_delta, tune, length = None, float(delta), tune_sweeps, first_sweeps
     used, status = 0, None
     tau, counted, n_tau = float("nan"), 0, 0.0
+    drift, drift_msg = float("nan"), ""
     while True:
         length = min(length, max_sweeps - used - tune)
         if length < 1:
@@ -277,18 +313,28 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
             counted = sum(c["sweeps"] for c in chunks[seen[0]:])
             n_tau = counted / tau
             if n_tau >= min_tau:
-                status = REACHED
-                break
-            length = _round_up(min_tau * tau - counted)
+                if stationary_sigma is None:
+                    status = REACHED
+                    break
+                ok, drift, drift_msg = stationarity(chunks, stationary_sigma)
+                if ok:
+                    status = REACHED
+                    break
+                length = _round_up(tau)  # one more tau_alpha, then compare again
+            else:
+                length = _round_up(min_tau * tau - counted)
         else:
             length = 2 * r.sweeps
 
     prod = sum(c["sweeps"] for c in chunks)
     if status == REACHED:
         msg = (f"equilibrated: {n_tau:.2f} tau_alpha >= min_tau = {min_tau:g} (tau_alpha = {tau:.4g} sweeps, "
-               f"{len(chunks)} chunks, {used} sweeps)")
+               f"{len(chunks)} chunks, {used} sweeps)" + (f"; stationary: {drift_msg}" if drift_msg else ""))
     elif status == STOPPED:
         msg = f"stopped after {used} sweeps (stop_after = {stop_after}); call again to resume"
+    elif math.isfinite(tau) and n_tau >= min_tau:
+        msg = (f"NOT stationary within max_sweeps = {max_sweeps}: {n_tau:.2f} tau_alpha covered (tau_alpha = "
+               f"{tau:.4g} sweeps) but {drift_msg}; still aging? raise max_sweeps")
     elif math.isfinite(tau):
         msg = (f"min_tau = {min_tau:g} NOT reached within max_sweeps = {max_sweeps}: {n_tau:.2f} tau_alpha covered "
                f"(tau_alpha = {tau:.4g} sweeps); not equilibrated, raise max_sweeps")
@@ -309,7 +355,7 @@ def equilibrate_until(n: int, d: int, phi: float, min_tau: float = 3.0, seed: in
                       counted_sweeps=counted, chunks=chunks, status=status, message=msg,
                       wall_time=time.perf_counter() - t0, cost_wall_time=sum(c["wall_time"] for c in chunks),
                       delta=cur_delta, compressibility=last.compressibility if last else float("nan"),
-                      z_sigma=z_sigma, params=params)
+                      z_sigma=z_sigma, z_drift_sigma=drift, params=params)
     if store is not None and status != STOPPED and not was_complete:
         store.finish_run(run_name, res.scalars())
     return res
