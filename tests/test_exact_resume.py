@@ -184,3 +184,21 @@ def _aqs_log(out: Path) -> dict:
     runs = [r for r in st.runs() if st.run_attrs(r).get("kind") == "aqs"]
     assert len(runs) == 1
     return st.read_log(runs[0])
+
+
+def test_compacted_checkpoint_resumes_bit_for_bit(tmp_path, start):
+    """A killed AQS run archived by `granshear.archive.compact_store` (what a session commits
+    under docs/data/) resumes from the compact copy, on another path, to the uninterrupted run
+    bit for bit; the unfinished run keeps its checkpoint."""
+    from granshear.archive import compact_store
+
+    p, sheared = start
+    ref = _uninterrupted("aqs", p, sheared)
+    st = _run_killed(tmp_path, start, "aqs", "step", 17, 1e-9)
+    info = compact_store(st.path, tmp_path / "copy" / "aqs.h5")
+    assert not info["finished"] and not any(d.startswith("r/") for d in info["dropped"])
+    cp = Store(tmp_path / "copy" / "aqs.h5", create=False)
+    res = shear.aqs(cp.read_packing("start"), 0.03, 1e-3, flush_every=7, flush_seconds=1e-9, store=cp, run="r")
+    assert res.resumed_from >= 14  # (from the copy's checkpoint, not from the start)
+    for k in ("strain", "stress", "pressure", "energy"):
+        np.testing.assert_array_equal(res.log[k], ref[k])

@@ -181,3 +181,36 @@ def test_min_tau_preparation_is_a_stationary_chain_shared_and_checked(tmp_path):
     with pytest.raises(RuntimeError, match="not equilibrated.*NOT"):
         prepare_task(dict(n=32, d=3, phi_g=0.55, sweeps=100, seed=1, min_tau=50.0, max_sweeps=400),
                      tmp_path / "short.h5")
+
+
+def test_archive_of_a_finished_sample_is_reused_and_smaller(tmp_path):
+    """`granshear archive` / `restore` (granshear.archive): a finished sample's compact copy keeps
+    the curve and results (sample_task returns the same summary without running anything, its
+    log equal), drops the swap-MC checkpoint/origin packings, and is smaller; restore copies it
+    into a fresh run folder but never replaces a store already there."""
+    from granshear.archive import archive_folder, restore_folder
+    from granshear.cli import main as cli
+
+    base = dict(n=32, d=3, phi_g=0.50, sweeps=400, seed=1, max_strain=0.004, step=2e-3, dphi0=1e-3, dphi_min=1e-5,
+                dphi_p=1e-3)
+    out = tmp_path / "run"
+    (out / "samples").mkdir(parents=True)
+    (out / "params.json").write_text("{}")
+    summ = sample_task(dict(base, key="a"), out / "samples" / "a.h5")
+    assert cli(["archive", str(out), str(tmp_path / "arch")]) in (0, None)
+    rows = archive_folder(out, tmp_path / "arch")  # (up to date: nothing rewritten)
+    assert rows[0]["finished"] and rows[0]["strain"] == pytest.approx(0.004)
+    small, big = tmp_path / "arch" / "samples" / "a.h5", out / "samples" / "a.h5"
+    assert small.stat().st_size < big.stat().st_size
+    sa, sb = Store(big, create=False), Store(small, create=False)
+    assert "checkpoint" not in sb.run_packings("swapmc") and "p0" in sb.run_packings("quench")
+    for k, v in sa.read_log("shear").items():
+        np.testing.assert_array_equal(sb.read_log("shear")[k], v)
+    fresh = tmp_path / "fresh"
+    r = restore_folder(tmp_path / "arch", fresh)
+    assert len(r["copied"]) == 1 and not r["kept"]
+    t_sample = Store(fresh / "samples" / "a.h5", create=False).run_attrs("shear")["provenance"]["time"]
+    again = sample_task(dict(base, key="a"), fresh / "samples" / "a.h5")
+    assert again == summ
+    assert Store(fresh / "samples" / "a.h5", create=False).run_attrs("shear")["provenance"]["time"] == t_sample
+    assert restore_folder(tmp_path / "arch", fresh)["kept"] == [str(fresh / "samples" / "a.h5")]

@@ -143,6 +143,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--overwrite", action="store_true")
     e.set_defaults(func=cmd_export)
 
+    a = sub.add_parser("archive", help="compact copies of a run folder's stores (curves, last checkpoints) for "
+                                       "the repository, e.g. docs/data/<run> (granshear.archive)")
+    a.add_argument("out", help="the run folder (with params.json, prep/, samples/)")
+    a.add_argument("dest", help="the archive folder (replaced store by store where out changed)")
+    a.set_defaults(func=cmd_archive)
+    r = sub.add_parser("restore", help="copy an archive back into a run folder to resume it (stores already "
+                                       "there are never replaced)")
+    r.add_argument("archive")
+    r.add_argument("out")
+    r.set_defaults(func=cmd_restore)
+
     for mod in _PLUGINS:
         try:
             m = importlib.import_module(mod)
@@ -152,6 +163,22 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         m.add_parsers(sub)
     return ap
+
+
+def cmd_archive(args):
+    from .archive import archive_folder
+
+    rows = archive_folder(args.out, args.dest)
+    done = sum(r["finished"] for r in rows if r["folder"] == "samples")
+    size = sum(r["bytes"] for r in rows)
+    print(f"{args.dest}: {len(rows)} stores ({done} finished samples), {size / 1e6:.1f} MB; MANIFEST.json written")
+
+
+def cmd_restore(args):
+    from .archive import restore_folder
+
+    r = restore_folder(args.archive, args.out)
+    print(f"{args.out}: {len(r['copied'])} stores copied from {args.archive}, {len(r['kept'])} already there kept")
 
 
 def main(argv=None):

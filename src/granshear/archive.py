@@ -1,0 +1,159 @@
+"""Compact copies of a run's stores for the repository (`docs/data/`): the per-sample curves and
+the last checkpoints of a run longer than a session, so that the next session resumes it on a
+fresh machine as the same run.
+
+`compact_store` copies one store keeping everything a reuse or a resume reads and dropping what
+only a running stage needs: the checkpoint and F_s time-origin packings of *finished* swap-MC
+runs (their results and arrays stay), and, once the whole sample is finished (its ``sample``
+run complete), the quench's start/jammed packings and the AQS initial/checkpoint packings (the
+logs, results, the quench's P0 state and the AQS final state stay). Unfinished runs are copied
+whole (their checkpoints are what a resume starts from). `archive_folder` does that for every
+store of a run folder (``prep/``, ``samples/``) and writes ``MANIFEST.json`` (one line per
+store: finished or not, how far its shear got, its wall time); `restore_folder` copies an
+archive back into a run folder without ever replacing a store that is already there.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import h5py
+
+__all__ = ["compact_store", "archive_folder", "restore_folder"]
+
+#: packings kept from a finished run, by run kind (others: all kept)
+_KEEP_FINISHED_RUN = {"swapmc": ()}
+#: packings kept once the whole sample is finished, by run kind
+_KEEP_FINISHED_SAMPLE = {"quench": ("p0",), "aqs": ("final",)}
+
+
+def _is_complete(g) -> bool:
+    return bool(g.attrs.get("complete", False))
+
+
+def _keep(run: h5py.Group, sample_done: bool):
+    """Labels of the run's own packings to keep (None: all)."""
+    kind = run.attrs.get("kind")
+    kind = kind.decode() if isinstance(kind, bytes) else kind
+    if not _is_complete(run):
+        return None
+    if kind in _KEEP_FINISHED_RUN:
+        return _KEEP_FINISHED_RUN[kind]
+    if sample_done and kind in _KEEP_FINISHED_SAMPLE:
+        return _KEEP_FINISHED_SAMPLE[kind]
+    return None
+
+
+def _copy_attrs(src, dst):
+    for k, v in src.attrs.items():
+        dst.attrs[k] = v
+
+
+def compact_store(src, dest) -> dict:
+    """Write a compact copy of store ``src`` to ``dest`` (atomically; ``dest`` may exist and is
+    replaced). Returns a summary dict (``finished``, ``bytes_in``, ``bytes_out``, ``dropped``:
+    the packings left out as ``run/label``)."""
+    from .store import Store
+
+    src, dest = Path(src), Path(dest)
+    dropped = []
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(dest.name + ".tmp")
+    with Store(src, create=False).read() as f:
+        runs = f.get("runs", {})
+        sample_done = "sample" in runs and _is_complete(runs["sample"])
+        with h5py.File(tmp, "w") as g:
+            _copy_attrs(f, g)
+            for top in f:
+                if top != "runs":
+                    f.copy(f[top], g, name=top)
+            gr = g.create_group("runs")
+            for name in runs:
+                run, keep = runs[name], _keep(runs[name], sample_done)
+                if keep is None:
+                    f.copy(run, gr, name=name)
+                    continue
+                out = gr.create_group(name)
+                _copy_attrs(run, out)
+                for child in run:
+                    if child != "packings":
+                        run.copy(run[child], out, name=child)
+                if "packings" in run:
+                    pk = out.create_group("packings")
+                    _copy_attrs(run["packings"], pk)
+                    for label in run["packings"]:
+                        if label in keep:
+                            run["packings"].copy(run["packings"][label], pk, name=label)
+                        else:
+                            dropped.append(f"{name}/{label}")
+            g.attrs["compacted_from"] = str(src)
+    os.replace(tmp, dest)
+    return dict(finished=sample_done, bytes_in=src.stat().st_size, bytes_out=dest.stat().st_size, dropped=dropped)
+
+
+def _describe(path: Path) -> dict:
+    from .store import Store
+
+    st = Store(path, create=False)
+    runs = st.runs()
+    d = dict(store=path.name, finished=bool("sample" in runs and st.run_attrs("sample").get("complete")))
+    if "shear" in runs:
+        a = st.run_attrs("shear")
+        lg = st.read_log("shear")
+        d.update(strain=float(lg["strain"][-1]) if len(lg.get("strain", [])) else 0.0,
+                 shear_complete=bool(a.get("complete")))
+    if d["finished"]:
+        r = st.run_attrs("sample")["result"]
+        d.update({k: r.get(k) for k in ("wall_time", "cpu_time", "n_tau", "phi_j") if k in r})
+    return d
+
+
+def archive_folder(out, dest, subdirs=("prep", "samples")) -> list:
+    """Compact every store under ``out/<subdir>/`` into ``dest/<subdir>/`` (skipping those whose
+    copy is up to date: same size and mtime recorded), copy ``out/params.json``, and write
+    ``dest/MANIFEST.json``. Returns the manifest rows."""
+    out, dest = Path(out), Path(dest)
+    if not (out / "params.json").is_file():
+        raise FileNotFoundError(f"{out} is not a run folder (no params.json)")
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(out / "params.json", dest / "params.json")
+    rows = []
+    for sub in subdirs:
+        for path in sorted((out / sub).glob("*.h5")):
+            target = dest / sub / path.name
+            stamp = f"{path.stat().st_size}:{path.stat().st_mtime_ns}"
+            same = False
+            if target.is_file():
+                with h5py.File(target, "r") as g:
+                    same = g.attrs.get("source_stamp") == stamp
+            if not same:
+                compact_store(path, target)
+                with h5py.File(target, "a") as g:
+                    g.attrs["source_stamp"] = stamp
+            rows.append(dict(_describe(target), folder=sub, bytes=target.stat().st_size))
+    (dest / "MANIFEST.json").write_text(json.dumps(rows, indent=1))
+    return rows
+
+
+def restore_folder(archive, out) -> dict:
+    """Copy an archive (`archive_folder`'s ``dest``) into the run folder ``out`` to resume it:
+    every store that ``out`` lacks is copied; one that ``out`` already has is left alone (never
+    replaced: the local one may be further on). Returns ``dict(copied=[...], kept=[...])``."""
+    archive, out = Path(archive), Path(out)
+    if not (archive / "params.json").is_file():
+        raise FileNotFoundError(f"{archive} is not an archive of a run folder (no params.json)")
+    out.mkdir(parents=True, exist_ok=True)
+    copied, kept = [], []
+    if not (out / "params.json").exists():
+        shutil.copy2(archive / "params.json", out / "params.json")
+    for path in sorted(archive.glob("*/*.h5")):
+        target = out / path.parent.name / path.name
+        if target.exists():
+            kept.append(str(target))
+            continue
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, target)
+        copied.append(str(target))
+    return dict(copied=copied, kept=kept)
