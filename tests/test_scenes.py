@@ -173,6 +173,17 @@ def test_fig3_eps_peak_and_claim():
     assert r["yield_method"] == "none" and np.isnan(r["eps_Y"])
     assert r["peak_method"] == "raw max" and abs(r["eps_peak"] - e_true) <= 0.011
     rows = [dict(P0=0.01, phi_g=g, nu=2.0, nu_err=0.1, eps_Y=0.3 - 2 * g + 1.0, eps_Y_err=0.005,
-                 eps_peak=0.2, eps_peak_err=0.01, eps_b=0.2, eps_b_err=0.01) for g in (0.60, 0.62, 0.64)]
+                 sigma_Y=1 + 10 * g, sigma_Y_err=0.1, eps_peak=0.2, eps_peak_err=0.01, eps_b=0.2, eps_b_err=0.01)
+            for g in (0.60, 0.62, 0.64)]
     v = mod.claim(rows)
-    assert "eps_Y falls" in v and "nu is flat" in v and "eps_peak is flat" in v
+    assert "eps_Y falls" in v and "nu is flat" in v and "eps_peak is flat" in v and "sigma_Y rises" in v
+    assert "EFT comparison needs nu to vary" in v
+    # the EFT line: the power-law EFT's eps_Y falls with nu at r = 0.97 (SM Sec. S2), and the
+    # measured d ln eps_Y / d nu of points made from it (any scale) is the EFT's own
+    nus = np.array([1.0, 1.5, 2.0])
+    ey = 0.07 * mod.eft_eps_Y(nus)
+    assert np.all(np.diff(ey) < 0)
+    rows = [dict(r, nu=n, eps_Y=e) for r, n, e in zip(rows, nus, ey)]
+    line = [x for x in mod.claim(rows).split("; ") if "d ln eps_Y" in x][0]
+    measured, pred = float(line.split("measured ")[1].split(" ")[0]), float(line.split("0.97) ")[1].split(" ")[0])
+    assert pred < 0 and measured == pytest.approx(pred, rel=0.1)

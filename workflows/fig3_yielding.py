@@ -184,8 +184,12 @@ def main(argv=None):
     figs = plot(results, p, out)
     rows = []
     for (p0, pg), r in sorted(results.items()):
-        phij = [s["phi_j"] for s in summaries if s["p0"] == p0 and s["phi_g"] == pg]
-        rows.append(dict(P0=p0, phi_g=pg, samples=r["n_samples"], phi_j=float(np.mean(phij)), nu=r["nu"],
+        mine = [s for s in summaries if s["p0"] == p0 and s["phi_g"] == pg]
+        phij = np.array([s["phi_j"] for s in mine])
+        ntau = np.array([np.nan if s.get("n_tau") is None else s["n_tau"] for s in mine], float)
+        rows.append(dict(P0=p0, phi_g=pg, samples=r["n_samples"], phi_j=float(np.mean(phij)),
+                         phi_j_err=float(np.std(phij, ddof=1) / np.sqrt(len(phij))) if len(phij) > 1 else float("nan"),
+                         n_tau_min=float(np.nanmin(ntau)) if np.isfinite(ntau).any() else float("nan"), nu=r["nu"],
                          nu_err=r["nu_err"], eps_Y=r["eps_Y"], eps_Y_err=r["eps_Y_err"], sigma_Y=r["sigma_Y"],
                          sigma_Y_err=r["sigma_Y_err"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"],
                          yield_method=r["yield_method"], error_method=r["error_method"], eps_peak=r["eps_peak"],
@@ -217,7 +221,7 @@ def claim(rows) -> str:
     for p0 in sorted({r["P0"] for r in rows}):
         rs = sorted([r for r in rows if r["P0"] == p0], key=lambda r: r["phi_g"])
         pg = np.array([r["phi_g"] for r in rs])
-        for key in ("nu", "eps_Y", "eps_peak", "eps_b"):
+        for key in ("nu", "eps_Y", "sigma_Y", "eps_peak", "eps_b"):
             y = np.array([r[key] for r in rs])
             e = np.array([r[f"{key}_err"] for r in rs])
             ok = np.isfinite(y)
@@ -231,7 +235,53 @@ def claim(rows) -> str:
             err = math.sqrt(cov[0, 0])
             trend = "rises" if slope > 2 * err else "falls" if slope < -2 * err else "is flat within 2 sigma"
             lines.append(f"P0 = {p0:g}: {key} {trend} with phi_g (slope {slope:.3g} +- {err:.2g})")
+    lines += eft_trend(rows)
     return "; ".join(lines)
+
+
+#: Poisson ratio of the EFT curve next to Fig. 3B (the paper's Fig. 2: r = 0.97, near the
+#: incompressible limit of granular packings)
+EFT_POISSON = 0.97
+
+
+def eft_eps_Y(nu, poisson=EFT_POISSON):
+    """The power-law EFT's breaking strain eps_Y(nu) at Poisson ratio ``poisson`` (theory.eft,
+    closed form of SM Sec. S2); nan where nu is not finite or positive."""
+    from theory.eft import PowerLawEFT
+
+    out = []
+    for x in np.atleast_1d(nu):
+        out.append(PowerLawEFT.from_observables(float(x), poisson).breaking_point().eps_Y
+                   if np.isfinite(x) and x > 0 else np.nan)
+    return np.array(out)
+
+
+def eft_trend(rows) -> list:
+    """The EFT's d ln eps_Y / d nu at the measured nu (r = EFT_POISSON) beside the measured one
+    (error-weighted fit of ln eps_Y against nu over phi_g), per P0: the EFT fixes the sign and
+    the relative size of the trend, not eps_Y itself (its strain unit is not the packing's)."""
+    lines = []
+    for p0 in sorted({r["P0"] for r in rows}):
+        rs = [r for r in rows if r["P0"] == p0 and np.isfinite(r["eps_Y"]) and np.isfinite(r["nu"]) and r["nu"] > 0]
+        if len(rs) < 2:
+            lines.append(f"P0 = {p0:g}: EFT comparison needs eps_Y and nu at >= 2 phi_g")
+            continue
+        nu = np.array([r["nu"] for r in rs])
+        if np.ptp(nu) == 0:
+            lines.append(f"P0 = {p0:g}: EFT comparison needs nu to vary with phi_g")
+            continue
+        y = np.log([r["eps_Y"] for r in rs])
+        e = np.array([r["eps_Y_err"] / r["eps_Y"] if np.isfinite(r["eps_Y_err"]) and r["eps_Y_err"] > 0 else 1.0
+                      for r in rs])
+        w = 1 / e ** 2
+        A = np.vstack([nu, np.ones_like(nu)]).T
+        cov = np.linalg.inv(A.T @ (A * w[:, None]))
+        slope, err = (cov @ (A.T @ (w * y)))[0], math.sqrt(cov[0, 0])
+        lo, hi = float(np.min(nu)), float(np.max(nu))
+        pred = (math.log(eft_eps_Y(hi)[0]) - math.log(eft_eps_Y(lo)[0])) / (hi - lo) if hi > lo else float("nan")
+        lines.append(f"P0 = {p0:g}: d ln eps_Y / d nu measured {slope:.3g} +- {err:.2g}, EFT (r = {EFT_POISSON:g}) "
+                     f"{pred:.3g} over nu = {lo:.2f}-{hi:.2f}")
+    return lines
 
 
 def plot(results, p, out: Path):
@@ -275,6 +325,15 @@ def plot(results, p, out: Path):
             ye = np.array([results[k][f"{key}_err"] for k in keys])
             a.errorbar(nu, y, xerr=nue, yerr=ye, fmt="o-", color=f"C{j}", label=f"$P_0$ = {p0:g}")
             a.set(xlabel="$\\nu$", ylabel=lab)
+            ok = np.isfinite(nu) & (nu > 0) & np.isfinite(y)
+            if key == "eps_Y" and ok.sum() >= 2:
+                # the EFT's shape eps_Y(nu) at r ~ 1, scaled to these points (its strain unit is not the
+                # packing's): the sign and relative size of the trend are the prediction
+                grid = np.linspace(nu[ok].min(), nu[ok].max(), 40)
+                f = eft_eps_Y(grid)
+                scale = np.sum(y[ok] * eft_eps_Y(nu[ok])) / np.sum(eft_eps_Y(nu[ok]) ** 2)
+                a.plot(grid, scale * f, ":", color=f"C{j}", lw=1.5,
+                       label=f"EFT $\\mathfrak{{r}}$ = {EFT_POISSON:g} (shape; x{scale:.2g})")
     ax[0].legend(fontsize=8)
     fig.tight_layout()
     f2 = out / "fig3b_yield_vs_nu.png"
