@@ -257,38 +257,71 @@ def sample_task(task: dict, path) -> dict:
     return summary
 
 
-# NOTE: cost model of one sample, fitted by hand to runs made here (2-core VM, often loaded, so
-# these are upper-side figures). Swap MC 0.19 ms/sweep at N = 1000 on a quiet core
-# (docs/swapmc.md), 3e-7 s per particle-sweep used (wall under load). One quench minimisation
-# 0.06 s at N = 256 (N = 256 quench from a phi_g = 0.58 swap-MC state: ~820 minimisations in
-# 31-68 s). One AQS step 0.6 s at N = 256 near jamming with d_eps = 1e-3 (~3000 FIRE
-# iterations) and 0.07 s at P ~ 10. FIRE iterations per step grow with N (~N^0.3), the cost per
-# iteration ~N. Checked against the fig3 `local` run (N = 500, d_eps = 2e-3, 48 samples,
-# 2 workers, loaded): quench 0.12-0.20 s per minimisation (model 0.14), AQS 0.8-2.0 s per step
-# at P0 = 1e-2 falling with phi_g (model 1.76), 0.20 s at P0 = 10 (model 0.21), swap MC 32-83 s
-# for 3e5 sweeps (model 45); the whole run took ~100 min against the model's 83.
+# NOTE: cost model of one sample, a table of costs measured here (2-core VM, 2 workers, i.e.
+# loaded wall times) interpolated log-log in N (beyond the largest N measured: the slope of
+# the last two points; the paper's N = 8000 is an extrapolation). Sources, read back with
+# benchmarks/measured_costs.py (results/measured_costs.json) or from the fidelity atlas
+# (benchmarks/results/aqs_fidelity.json, 12 samples per P0 to eps = 0.2):
+#   AQS s/step near jamming (P0 < 1): N = 128 0.21 (atlas, any step 5e-4 ... 2e-3), N = 500 1.4
+#     (fig3 `local`, 2e-3, 0.8-2.0 falling with phi_g), N = 1000: AQS_N1000 below;
+#   AQS s/step over-compressed: N = 128 0.12 (atlas), N = 500 0.20 (fig3 `local`), N = 1000 below;
+#   per-step cost ~ step^0.1 (atlas: a 1e-4 step costs 0.73-0.77 of a 2e-3 one, 5e-4 and 1e-3
+#     the same within noise), so the cost per unit strain goes as step^-0.9;
+#   quench s/minimisation: N = 128 0.19 (quickstart), N = 500 0.16 (fig3 `local`), N = 1000 below;
+#   swap MC 3e-7 s per particle-sweep (N = 1000: 0.22-0.41 ms/sweep loaded); a min_tau chain runs
+#     MIN_TAU_SWEEPS_FACTOR x its first chunk (tuning, top-up, the stationarity chunk).
+AQS_SECONDS_PER_STEP = {
+    "near_jamming": {128: 0.21, 500: 1.4},
+    "over_compressed": {128: 0.12, 500: 0.20},
+}
+QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16}
+#: per-step AQS cost ~ step^STEP_EXPONENT (fidelity atlas, N = 128)
+STEP_EXPONENT = 0.1
+#: the steps the AQS table is for
+TABLE_STEP = 2e-3
+#: a min_tau preparation's sweeps over its first chunk (central run, N = 1000: 1.33-1.49)
+MIN_TAU_SWEEPS_FACTOR = 1.45
+
+
+def _loglog(table: dict, n: float) -> float:
+    """``table`` (N -> value) interpolated linearly in log N, log value; outside its range the
+    slope of the two nearest points."""
+    ns = sorted(table)
+    if len(ns) == 1:
+        return float(table[ns[0]])
+    i = int(np.clip(np.searchsorted(ns, n) - 1, 0, len(ns) - 2))
+    a, b = ns[i], ns[i + 1]
+    slope = np.log(table[b] / table[a]) / np.log(b / a)
+    return float(table[a] * (n / a) ** slope)
+
+
 def estimate_prep_seconds(task: dict) -> float:
     """Rough single-core cost (s) of the swap-MC preparation of ``task`` (0 for a random start)."""
     t = dict(SAMPLE_DEFAULTS)
     t.update(task)
-    return 0.0 if t["phi_g"] is None else t["sweeps"] * 3e-7 * t["n"]
+    if t["phi_g"] is None:
+        return 0.0
+    sweeps = t["sweeps"] * (MIN_TAU_SWEEPS_FACTOR if t.get("min_tau") is not None else 1.2)
+    return sweeps * 3e-7 * t["n"]
+
+
+def aqs_seconds_per_step(n: int, p0: float, step: float) -> float:
+    """Measured-table estimate of one AQS step's wall time (s, one loaded core)."""
+    regime = "near_jamming" if p0 < 1 else "over_compressed"
+    return _loglog(AQS_SECONDS_PER_STEP[regime], n) * (step / TABLE_STEP) ** STEP_EXPONENT
 
 
 def estimate_sample_seconds(task: dict) -> float:
-    """Rough single-core cost (s) of `sample_task` for ``task`` (keys of SAMPLE_DEFAULTS); a task
-    with a shared preparation (``prep``) does not count it (see `estimate_prep_seconds`)."""
+    """Rough single-core cost (s) of `sample_task` for ``task`` (keys of SAMPLE_DEFAULTS), from
+    the measured table above; a task with a shared preparation (``prep``) does not count it
+    (see `estimate_prep_seconds`). Adaptive steps (``max_step``) are costed as fixed ``step``
+    (near jamming that is what they cost; over-compressed states save more)."""
     t = dict(SAMPLE_DEFAULTS)
     t.update(task)
     n = t["n"]
-    scale = (n / 256) ** 1.3
     swap = 0.0 if t["prep"] else estimate_prep_seconds(t)
     phi_from = t["phi_start"] if t["phi_g"] is None else t["phi_g"]
     n_min = max(0.0, 0.655 - phi_from) / t["dphi0"] + 60 + (0.03 * min(1.0, t["p0"] / 10) ** 0.5) / t["dphi_p"]
-    quench = n_min * 0.06 * scale
-    # NOTE: with max_step (adaptive steps) the same formula at the fine step `step` is used: near
-    # jamming it is what they cost (N = 128, P0 = 1e-2, step 1e-4, max_step 2e-3, measured: an
-    # event every ~4e-4 of strain, 101 accepted rows and 123 minimisations to eps = 0.0124, i.e.
-    # most of the fine path); over-compressed states save more (issue 15: <= 1/3 at P ~ 7)
-    per_step = 0.6 if t["p0"] < 1 else 0.07
-    aqs = (t["max_strain"] / t["step"]) * per_step * scale * (1e-3 / t["step"]) ** -0.3
+    quench = n_min * _loglog(QUENCH_SECONDS_PER_MINIMIZATION, n)
+    aqs = (t["max_strain"] / t["step"]) * aqs_seconds_per_step(n, t["p0"], t["step"])
     return swap + quench + aqs

@@ -164,7 +164,8 @@ def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:
 def format_cost(core_seconds: float, n_samples: int, workers: int) -> str:
     wall = core_seconds / max(workers, 1)
     return (f"estimated cost: {core_seconds / 3600:.2g} core-hours for {n_samples} samples "
-            f"(~{wall / 60:.0f} min wall on {workers} worker(s))")
+            f"(~{wall / 60:.0f} min wall on {workers} worker(s); measured on a loaded 2-core machine, "
+            "pipeline.estimate_sample_seconds: small N runs up to ~2x faster on free cores)")
 
 
 def write_report(out: Path, title: str, params: dict, sections: list) -> Path:
