@@ -187,3 +187,20 @@ def test_fig3_eps_peak_and_claim():
     line = [x for x in mod.claim(rows).split("; ") if "d ln eps_Y" in x][0]
     measured, pred = float(line.split("measured ")[1].split(" ")[0]), float(line.split("0.97) ")[1].split(" ")[0])
     assert pred < 0 and measured == pytest.approx(pred, rel=0.1)
+
+
+def test_fig3_analyse_finished_refuses_a_folder_without_a_run(tmp_path, capsys):
+    """--analyse-finished runs nothing: on a folder that is not a run of this scene it stops with
+    a message naming it and writes nothing there."""
+    mod = load("fig3_yielding")
+    with pytest.raises(SystemExit, match="not a run folder"):
+        mod.main(["--preset", "small", "--out", str(tmp_path / "none"), "--analyse-finished"])
+    assert not (tmp_path / "none").exists()
+    (tmp_path / "run").mkdir()
+    mod.main(["--preset", "small", "--out", str(tmp_path / "run"), "--estimate-only"])
+    from granshear.workflow import prepare_out, resolve_params, scene_parser
+
+    p, _ = resolve_params(scene_parser("", mod.PRESETS, "x"), mod.PRESETS, ["--preset", "small"])
+    prepare_out(tmp_path / "run", p)
+    with pytest.raises(SystemExit, match="no finished sample"):
+        mod.main(["--preset", "small", "--out", str(tmp_path / "run"), "--analyse-finished"])

@@ -156,6 +156,9 @@ def main(argv=None):
     from granshear.workflow import format_cost, prepare_out, resolve_params, scene_parser, write_report
 
     ap = scene_parser(__doc__, PRESETS, "runs/fig3_yielding")
+    ap.add_argument("--analyse-finished", action="store_true",
+                    help="run nothing: analyse the samples of --out finished so far (a run longer than a "
+                         "session; groups with fewer samples than asked are marked in the table)")
     p, args = resolve_params(ap, PRESETS, argv)
     tasks = tasks_for(p)
     import os
@@ -165,6 +168,8 @@ def main(argv=None):
     print(format_cost(estimate_core_seconds(p), len(tasks), workers))
     if args.estimate_only:
         return 0
+    if args.analyse_finished and not (Path(args.out) / "params.json").is_file():
+        raise SystemExit(f"error: --analyse-finished: {args.out} is not a run folder of this scene (no params.json)")
     out = prepare_out(args.out, p)
     t0 = time.perf_counter()
 
@@ -172,9 +177,19 @@ def main(argv=None):
         return run_ensemble(fn, ts, where, serial=args.serial, n_workers=args.workers, scheduler=args.scheduler,
                             run_name=run_name)
 
-    tasks = with_shared_preps(tasks, out, run)
-    summaries = run(sample_task, tasks, out / "samples", "sample")
-    print(f"samples done in {time.perf_counter() - t0:.0f} s")
+    if args.analyse_finished:
+        from granshear.ensemble import sample_is_complete
+
+        tasks = [t for t in tasks if sample_is_complete(out / "samples" / f"{t['key']}.h5", "sample")]
+        if not tasks:
+            raise SystemExit(f"error: --analyse-finished: no finished sample in {out / 'samples'}")
+        summaries = [Store(out / "samples" / f"{t['key']}.h5", create=False).run_attrs("sample")["result"]
+                     for t in tasks]
+        print(f"analysing the {len(tasks)} finished samples (of {len(tasks_for(p))})")
+    else:
+        tasks = with_shared_preps(tasks, out, run)
+        summaries = run(sample_task, tasks, out / "samples", "sample")
+        print(f"samples done in {time.perf_counter() - t0:.0f} s")
     groups = {}
     for t in tasks:
         st = Store(out / "samples" / f"{t['key']}.h5", create=False)
