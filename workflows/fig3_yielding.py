@@ -121,15 +121,22 @@ def tasks_for(p: dict) -> list:
     # min_tau > 0: each preparation runs swap MC in chunks (the first `sweeps` long) until it
     # covers min_tau tau_alpha measured from F_s and its Z is stationary (pipeline.sample_task)
     chain = {} if not p.get("min_tau") else dict(min_tau=float(p["min_tau"]))
+    from granshear.pipeline import estimate_sample_seconds
+
     tasks = []
-    # (seed outermost: a run stopped early has the same number of samples in every group)
+    # order: seed outermost (a run stopped early has the same number of samples in every group),
+    # and within one seed the cheapest samples first by the cost model (P0 = 10 before P0 = 1e-2)
     for s in range(p["samples"]):
+        seed_tasks = []
         for p0 in p["p0"]:
             for pg in p["phi_g"]:
-                tasks.append(dict(key=f"P{p0:g}_phig{pg:g}_s{s}", n=p["n"], d=p["d"], phi_g=pg, sweeps=sweeps[pg],
-                                  swap_window=p.get("swap_window"),
-                                  p0=p0, max_strain=p["max_strain"], step=steps[p0], seed=s, tol=p["tol"],
-                                  dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive, **chain))
+                seed_tasks.append(dict(key=f"P{p0:g}_phig{pg:g}_s{s}", n=p["n"], d=p["d"], phi_g=pg,
+                                       sweeps=sweeps[pg], swap_window=p.get("swap_window"), p0=p0,
+                                       max_strain=p["max_strain"], step=steps[p0], seed=s, tol=p["tol"],
+                                       dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive,
+                                       **chain))
+        tasks += sorted(seed_tasks, key=lambda t: estimate_sample_seconds(
+            dict({k: v for k, v in t.items() if k != "key"}, prep="shared")))
     return tasks
 
 
