@@ -214,3 +214,28 @@ def test_archive_of_a_finished_sample_is_reused_and_smaller(tmp_path):
     assert again == summ
     assert Store(fresh / "samples" / "a.h5", create=False).run_attrs("shear")["provenance"]["time"] == t_sample
     assert restore_folder(tmp_path / "arch", fresh)["kept"] == [str(fresh / "samples" / "a.h5")]
+
+
+def test_cost_model_reproduces_its_measured_table():
+    """pipeline's cost model: at the N of its table it returns the measured figures, between them
+    it interpolates log-log (monotone here), beyond the largest N it grows as N^(4/3), a step's
+    cost goes as step^0.1 (so a unit of strain as step^-0.9), and a min_tau preparation costs
+    MIN_TAU_SWEEPS_FACTOR x its first chunk."""
+    from granshear import pipeline as pl
+
+    for regime, table in pl.AQS_SECONDS_PER_STEP.items():
+        p0 = 1e-2 if regime == "near_jamming" else 10.0
+        for n, v in table.items():
+            assert pl.aqs_seconds_per_step(n, p0, pl.TABLE_STEP) == pytest.approx(v)
+        ns = sorted(table)
+        mid = int(np.sqrt(ns[0] * ns[1]))
+        assert table[ns[0]] < pl.aqs_seconds_per_step(mid, p0, pl.TABLE_STEP) < table[ns[1]]
+        big = 8 * ns[-1]
+        assert pl.aqs_seconds_per_step(big, p0, pl.TABLE_STEP) == pytest.approx(table[ns[-1]] * 8 ** (4 / 3))
+        assert pl.aqs_seconds_per_step(ns[0], p0, 1e-4) / table[ns[0]] == pytest.approx(0.05 ** 0.1)
+    t = dict(n=1000, phi_g=0.64, sweeps=100000, p0=10.0, max_strain=0.1, step=2e-3)
+    plain, chain = pl.estimate_prep_seconds(t), pl.estimate_prep_seconds(dict(t, min_tau=3.0))
+    assert chain / plain == pytest.approx(pl.MIN_TAU_SWEEPS_FACTOR / 1.2)
+    coarse, fine = pl.estimate_sample_seconds(t), pl.estimate_sample_seconds(dict(t, step=5e-4))
+    aqs = lambda step: (0.1 / step) * pl.aqs_seconds_per_step(1000, 10.0, step)  # noqa: E731
+    assert fine - coarse == pytest.approx(aqs(5e-4) - aqs(2e-3))

@@ -283,12 +283,19 @@ TABLE_STEP = 2e-3
 MIN_TAU_SWEEPS_FACTOR = 1.45
 
 
+#: growth of a step's (or a minimisation's) cost with N beyond the largest N measured: FIRE
+#: needs ~sqrt(condition number) iterations, the lowest non-zero Hessian eigenvalue falls as
+#: L^-2 ~ N^(-2/3) in 3D (N^(1/3) iterations), and one iteration costs ~N: N^(4/3). A lower
+#: bound near jamming, where the measured growth from N = 500 to 1000 was steeper.
+EXTRAPOLATION_EXPONENT = 4.0 / 3.0
+
+
 def _loglog(table: dict, n: float) -> float:
-    """``table`` (N -> value) interpolated linearly in log N, log value; outside its range the
-    slope of the two nearest points."""
+    """``table`` (N -> value) interpolated linearly in log N, log value; below its range the
+    slope of the two smallest points, above it N^EXTRAPOLATION_EXPONENT from the largest."""
     ns = sorted(table)
-    if len(ns) == 1:
-        return float(table[ns[0]])
+    if n >= ns[-1] or len(ns) == 1:
+        return float(table[ns[-1]] * (n / ns[-1]) ** (EXTRAPOLATION_EXPONENT if n > ns[-1] else 0.0))
     i = int(np.clip(np.searchsorted(ns, n) - 1, 0, len(ns) - 2))
     a, b = ns[i], ns[i + 1]
     slope = np.log(table[b] / table[a]) / np.log(b / a)
