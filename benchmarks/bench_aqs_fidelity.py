@@ -263,7 +263,8 @@ def cmd_run(args):
                     print(f"[{time.strftime('%H:%M:%S')}] cost1000: {time.perf_counter() - t1:.0f} s", flush=True)
                 continue
             p0, group, level = ph
-            if p0 not in p["p0"] or (args.until is not None and level > args.until + 1e-12):
+            if p0 not in p["p0"] or (args.until is not None and level > args.until + 1e-12) or (
+                    args.groups and group not in args.groups):
                 continue
             tasks = []
             for v in variants:
@@ -366,6 +367,8 @@ def main(argv=None):
     r.add_argument("--sweeps", type=int, default=DEFAULTS["sweeps"], help="swap-MC production sweeps per state")
     r.add_argument("--until", type=float, default=None, help="run only the phases up to this strain")
     r.add_argument("--no-cost1000", dest="cost1000", action="store_false", help="skip the N = 1000 cost phase")
+    r.add_argument("--groups", nargs="+", default=None,
+                   help="run only these variant groups (main, mid, coarse, fine, halt, tol, combo; default all)")
     c = sub.add_parser("cost1000", help="cost column at N = 1000")
     c.add_argument("--out", default=str(OUT))
     for q in (r, c):
