@@ -45,7 +45,7 @@ def _err_over_se(r, obs):
     return d / e if e > 0 else (0.0 if d == 0 else math.inf)
 
 
-def plot_all(rows, curves_all, where: Path):
+def plot_all(rows, curves_all, where: Path, prefix: str = "aqs_fidelity"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,13 +84,13 @@ def plot_all(rows, curves_all, where: Path):
             if not anyv:
                 ax.text(0.5, 0.5, "not defined in the range reached", transform=ax.transAxes, ha="center", fontsize=8)
     fig.tight_layout()
-    f1 = where / "aqs_fidelity_cost_error.png"
+    f1 = where / f"{prefix}_cost_error.png"
     fig.savefig(f1, dpi=110)
     plt.close(fig)
 
     keys = sorted(curves_all)
     figs = [f1]
-    for what, fname in (("stress", "aqs_fidelity_curves.png"), ("pressure", "aqs_fidelity_pressure.png")):
+    for what, fname in (("stress", f"{prefix}_curves.png"), ("pressure", f"{prefix}_pressure.png")):
         fig, axes = plt.subplots(max(len(p0s), 1), 2, figsize=(12, 4.2 * max(len(p0s), 1)), squeeze=False)
         for (p0, pg) in keys:
             i = p0s.index(p0) if p0 in p0s else 0

@@ -358,11 +358,11 @@ def analyse(args):
             np.savez_compressed(data_dir / f"curves_P{p0:g}_phig{pg:g}.npz", **arrs)
     import aqs_fidelity_plots as P
 
-    figs = P.plot_all(rows, curves_all, Path(args.json).parent)
+    figs = P.plot_all(rows, curves_all, Path(args.json).parent, prefix=Path(args.json).stem)
     table = P.markdown_table(rows, rec, doc["cost_n1000"])
     (data_dir / "table.md").write_text(table)
     docp = B.ROOT / "docs" / "aqs_fidelity.md"
-    if docp.exists():
+    if getattr(args, "doc", True) and docp.exists():  # (--no-doc: another atlas, e.g. N = 256)
         txt = docp.read_text()
         a, b = "<!-- table:begin -->", "<!-- table:end -->"
         if a in txt and b in txt:

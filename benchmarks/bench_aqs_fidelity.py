@@ -379,6 +379,8 @@ def main(argv=None):
     a.add_argument("--out", default=str(OUT))
     a.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "aqs_fidelity.json"))
     a.add_argument("--data", default=str(ROOT / "docs" / "data" / "aqs_fidelity"))
+    a.add_argument("--no-doc", dest="doc", action="store_false",
+                   help="do not rewrite the tables of docs/aqs_fidelity.md (another --out, e.g. the N = 256 rows)")
     args = ap.parse_args(argv)
     if args.cmd == "run":
         cmd_run(args)
