@@ -239,3 +239,22 @@ def test_cost_model_reproduces_its_measured_table():
     coarse, fine = pl.estimate_sample_seconds(t), pl.estimate_sample_seconds(dict(t, step=5e-4))
     aqs = lambda step: (0.1 / step) * pl.aqs_seconds_per_step(1000, 10.0, step)  # noqa: E731
     assert fine - coarse == pytest.approx(aqs(5e-4) - aqs(2e-3))
+
+
+def test_per_item_parameters_take_one_number_or_one_per_item():
+    """sweeps (per phi_g) and step (per P0) accept one number or a list, whatever the preset
+    has; a list of the wrong length, a wrong element type or a bool is refused by name."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("fig3", Path(__file__).parents[1] / "workflows" / "fig3_yielding.py")
+    fig3 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fig3)
+    assert fig3.main(["--preset", "central", "--set", "step=2e-3", "--estimate-only"]) == 0
+    assert fig3.main(["--preset", "local", "--set", "sweeps=[1000, 2000, 3000, 4000]", "--estimate-only"]) == 0
+    steps = {t["p0"]: t["step"] for t in fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1))}
+    assert steps == {1e-2: 5e-4, 10.0: 2e-3}
+    for bad, match in (("step=[1e-3]", "one value per p0"), ("step=true", "step"),
+                       ("sweeps=[1, 2.5, 3, 4]", "sweeps"), ("sweeps=[1, 2]", "one value per phi_g")):
+        with pytest.raises(SystemExit, match=match):
+            fig3.main(["--preset", "local" if "sweeps" in bad else "central", "--set", bad, "--estimate-only"])

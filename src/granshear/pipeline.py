@@ -263,18 +263,24 @@ def sample_task(task: dict, path) -> dict:
 # benchmarks/measured_costs.py (results/measured_costs.json) or from the fidelity atlas
 # (benchmarks/results/aqs_fidelity.json, 12 samples per P0 to eps = 0.2):
 #   AQS s/step near jamming (P0 < 1): N = 128 0.21 (atlas, any step 5e-4 ... 2e-3), N = 500 1.4
-#     (fig3 `local`, 2e-3, 0.8-2.0 falling with phi_g), N = 1000: AQS_N1000 below;
-#   AQS s/step over-compressed: N = 128 0.12 (atlas), N = 500 0.20 (fig3 `local`), N = 1000 below;
+#     (fig3 `local`, 2e-3, 0.8-2.0 falling with phi_g), N = 1000 ~60 (the central run's first
+#     steps of 5e-4, eps <= 0.008, 4 samples: 10-154 s, mean 72, 3 processes on 2 cores; the
+#     atlas' N = 1000 cost column: 47-84 s per step of 5e-4-2e-3 over eps <= 0.002) -- a steep
+#     jump from N = 500 (FIRE needs 2e4-4e5 iterations per step at N = 1000 near jamming);
+#   AQS s/step over-compressed: N = 128 0.12 (atlas), N = 500 0.20 (fig3 `local`), N = 1000 1.8
+#     (central run, 4 samples to eps = 0.25, 2e-3: 1.5-2.1);
 #   per-step cost ~ step^0.1 (atlas: a 1e-4 step costs 0.73-0.77 of a 2e-3 one, 5e-4 and 1e-3
-#     the same within noise), so the cost per unit strain goes as step^-0.9;
-#   quench s/minimisation: N = 128 0.19 (quickstart), N = 500 0.16 (fig3 `local`), N = 1000 below;
+#     the same within noise), so the cost per unit strain goes as step^-0.9 (at N = 1000 the
+#     cost column suggests a steeper step^0.4: unjamming-dominated, one state);
+#   quench s/minimisation: N = 128 0.19 (quickstart), N = 500 0.16 (fig3 `local`), N = 1000 1.4
+#     (central run, 8 quenches, 0.9-1.8; 490-990 minimisations);
 #   swap MC 3e-7 s per particle-sweep (N = 1000: 0.22-0.41 ms/sweep loaded); a min_tau chain runs
 #     MIN_TAU_SWEEPS_FACTOR x its first chunk (tuning, top-up, the stationarity chunk).
 AQS_SECONDS_PER_STEP = {
-    "near_jamming": {128: 0.21, 500: 1.4},
-    "over_compressed": {128: 0.12, 500: 0.20},
+    "near_jamming": {128: 0.21, 500: 1.4, 1000: 60.0},
+    "over_compressed": {128: 0.12, 500: 0.20, 1000: 1.8},
 }
-QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16}
+QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16, 1000: 1.4}
 #: per-step AQS cost ~ step^STEP_EXPONENT (fidelity atlas, N = 128)
 STEP_EXPONENT = 0.1
 #: the steps the AQS table is for

@@ -97,12 +97,21 @@ RULES = dict(
 )
 
 
+#: parameters that take one number or one value per item (`per_item`): swap-MC sweeps per
+#: phi_g, the AQS step per P0
+PER_ITEM_KEYS = ("sweeps", "step")
+
+
 def _checked(new: dict, known: dict, where: str) -> dict:
     bad = [k for k in new if k not in known]
     if bad:
         raise SystemExit(f"error: unknown parameter(s) {bad} in {where}; known: {sorted(known)}")
     for k, v in new.items():
         ref = known[k]
+        if k in PER_ITEM_KEYS:  # one value for every item or a list (its length: `per_item`)
+            ref = ref[0] if isinstance(ref, (list, tuple)) and ref else ref
+            if isinstance(v, (list, tuple)):
+                ref = [ref]
         number = isinstance(ref, (int, float)) and not isinstance(ref, bool)
         if isinstance(ref, (list, tuple)) != isinstance(v, (list, tuple)) or (
                 isinstance(ref, str) and not isinstance(v, str)) or (
