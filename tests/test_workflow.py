@@ -214,6 +214,19 @@ def test_archive_of_a_finished_sample_is_reused_and_smaller(tmp_path):
     assert again == summ
     assert Store(fresh / "samples" / "a.h5", create=False).run_attrs("shear")["provenance"]["time"] == t_sample
     assert restore_folder(tmp_path / "arch", fresh)["kept"] == [str(fresh / "samples" / "a.h5")]
+    # a run folder that was never restored (its sample not finished) does not replace the
+    # archive's finished one, nor does another run's folder; nothing is written then
+    behind = tmp_path / "behind"
+    (behind / "samples").mkdir(parents=True)
+    (behind / "params.json").write_text("{}")
+    Store(behind / "samples" / "a.h5").create_run("sample", "sample", dict(base))
+    before = small.read_bytes()
+    with pytest.raises(FileExistsError, match="further on"):
+        archive_folder(behind, tmp_path / "arch")
+    (behind / "params.json").write_text('{"params": {"n": 64}}')
+    with pytest.raises(FileExistsError, match="another run"):
+        archive_folder(behind, tmp_path / "arch")
+    assert small.read_bytes() == before
 
 
 def test_cost_model_reproduces_its_measured_table():

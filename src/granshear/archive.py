@@ -110,16 +110,31 @@ def _describe(path: Path) -> dict:
     return d
 
 
-def archive_folder(out, dest, subdirs=("prep", "samples")) -> list:
+def _behind(new: dict, old: dict) -> bool:
+    """True if store summary ``new`` is less far on than ``old`` (unfinished against finished, or
+    its shear at a smaller strain)."""
+    if old["finished"] and not new["finished"]:
+        return True
+    return new.get("strain", 0.0) < old.get("strain", 0.0) - 1e-12
+
+
+def archive_folder(out, dest, subdirs=("prep", "samples"), overwrite: bool = False) -> list:
     """Compact every store under ``out/<subdir>/`` into ``dest/<subdir>/`` (skipping those whose
     copy is up to date: same size and mtime recorded), copy ``out/params.json``, and write
-    ``dest/MANIFEST.json``. Returns the manifest rows."""
+    ``dest/MANIFEST.json``. Returns the manifest rows. An archived store further on than the
+    run folder's (finished there, or sheared further: e.g. a fresh run folder that was never
+    restored) is not replaced: FileExistsError naming it, unless ``overwrite=True``; so is an
+    archive of another run (params.json differs)."""
     out, dest = Path(out), Path(dest)
     if not (out / "params.json").is_file():
         raise FileNotFoundError(f"{out} is not a run folder (no params.json)")
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(out / "params.json", dest / "params.json")
-    rows = []
+    if (dest / "params.json").is_file() and not overwrite:
+        a, b = (json.loads((x / "params.json").read_text()).get("params", {}) for x in (out, dest))
+        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k != "samples")
+        if diff:
+            raise FileExistsError(f"{dest} archives another run (params differ: {diff}); use another DEST or "
+                                  "overwrite=True")
+    rows, todo = [], []
     for sub in subdirs:
         for path in sorted((out / sub).glob("*.h5")):
             target = dest / sub / path.name
@@ -128,11 +143,18 @@ def archive_folder(out, dest, subdirs=("prep", "samples")) -> list:
             if target.is_file():
                 with h5py.File(target, "r") as g:
                     same = g.attrs.get("source_stamp") == stamp
-            if not same:
-                compact_store(path, target)
-                with h5py.File(target, "a") as g:
-                    g.attrs["source_stamp"] = stamp
-            rows.append(dict(_describe(target), folder=sub, bytes=target.stat().st_size))
+                if not same and not overwrite and _behind(_describe(path), _describe(target)):
+                    raise FileExistsError(f"{target} is further on than {path} (restore the archive first: "
+                                          "granshear restore); nothing was archived")
+            todo.append((sub, path, target, stamp, same))
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(out / "params.json", dest / "params.json")
+    for sub, path, target, stamp, same in todo:
+        if not same:
+            compact_store(path, target)
+            with h5py.File(target, "a") as g:
+                g.attrs["source_stamp"] = stamp
+        rows.append(dict(_describe(target), folder=sub, bytes=target.stat().st_size))
     (dest / "MANIFEST.json").write_text(json.dumps(rows, indent=1))
     return rows
 

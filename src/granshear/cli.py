@@ -147,6 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
                                        "the repository, e.g. docs/data/<run> (granshear.archive)")
     a.add_argument("out", help="the run folder (with params.json, prep/, samples/)")
     a.add_argument("dest", help="the archive folder (replaced store by store where out changed)")
+    a.add_argument("--overwrite", action="store_true",
+                   help="replace archived stores that are further on than out's (refused otherwise)")
     a.set_defaults(func=cmd_archive)
     r = sub.add_parser("restore", help="copy an archive back into a run folder to resume it (stores already "
                                        "there are never replaced)")
@@ -168,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_archive(args):
     from .archive import archive_folder
 
-    rows = archive_folder(args.out, args.dest)
+    rows = archive_folder(args.out, args.dest, overwrite=args.overwrite)
     done = sum(r["finished"] for r in rows if r["folder"] == "samples")
     size = sum(r["bytes"] for r in rows)
     print(f"{args.dest}: {len(rows)} stores ({done} finished samples), {size / 1e6:.1f} MB; MANIFEST.json written")
