@@ -172,7 +172,11 @@ def main(argv=None):
 
     workers = 1 if args.serial else (args.workers or os.cpu_count() or 1)
     print(f"fig3_yielding, preset '{p['preset']}': {len(tasks)} samples, N = {p['n']}")
-    print(format_cost(estimate_core_seconds(p), len(tasks), workers))
+    est = estimate_core_seconds(p)
+    print(format_cost(est, len(tasks), workers))
+    if est / max(workers, 1) > 2 * 3600:  # (issue 17's budget: 2 hours on one 2-core machine)
+        print(f"that is {est / max(workers, 1) / 7200:.0f}x a 2-hour run on {workers} worker(s); the `local` preset "
+              "is sized to fit 2 hours on 2 cores")
     if args.estimate_only:
         return 0
     if args.analyse_finished and not (Path(args.out) / "params.json").is_file():
