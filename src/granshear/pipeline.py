@@ -263,9 +263,10 @@ def sample_task(task: dict, path) -> dict:
 # benchmarks/measured_costs.py (results/measured_costs.json) or from the fidelity atlas
 # (benchmarks/results/aqs_fidelity.json, 12 samples per P0 to eps = 0.2):
 #   AQS s/step near jamming (P0 < 1): N = 128 0.21 (atlas, any step 5e-4 ... 2e-3), N = 500 1.4
-#     (fig3 `local`, 2e-3, 0.8-2.0 falling with phi_g), N = 1000 ~40 (the central run, seed 0,
-#     steps of 5e-4, per-sample means 4.3 s (phi_g = 0.64: stays jammed, P rises under shear,
-#     328 steps to eps = 0.16), 31 and 63 s (0.60, 0.63: mostly unjammed), 81 s (0.62, 2 steps);
+#     (fig3 `local`, 2e-3, 0.8-2.0 falling with phi_g), N = 1000 ~15 (the central run, seed 0,
+#     steps of 5e-4, per-sample means at 18:10 UTC: 3.2 s (phi_g = 0.64, finished: never
+#     unjammed, P rises under shear), 5.5 s (0.63, finished: re-jammed after 3 % of its steps),
+#     14.7 s (0.60, to eps = 0.055, 47 % unjammed), 30.6 s (0.62, 13 steps);
 #     the atlas' N = 1000 cost column: 47-84 s per step of 5e-4-2e-3 over eps <= 0.002): unjammed
 #     states are the expensive ones (FIRE needs 2e4-4e5 iterations per step there);
 #   AQS s/step over-compressed: N = 128 0.12 (atlas), N = 500 0.20 (fig3 `local`), N = 1000 1.8
@@ -278,7 +279,7 @@ def sample_task(task: dict, path) -> dict:
 #   swap MC 3e-7 s per particle-sweep (N = 1000: 0.22-0.41 ms/sweep loaded); a min_tau chain runs
 #     MIN_TAU_SWEEPS_FACTOR x its first chunk (tuning, top-up, the stationarity chunk).
 AQS_SECONDS_PER_STEP = {
-    "near_jamming": {128: 0.21, 500: 1.4, 1000: 40.0},
+    "near_jamming": {128: 0.21, 500: 1.4, 1000: 15.0},
     "over_compressed": {128: 0.12, 500: 0.20, 1000: 1.8},
 }
 QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16, 1000: 1.4}
