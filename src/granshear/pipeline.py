@@ -86,9 +86,10 @@ def _swapmc_start(st, t: dict):
 
 
 def _swapmc_summary(st) -> dict:
-    a = st.run_attrs("swapmc")["result"]
+    attrs = st.run_attrs("swapmc")
+    a = attrs["result"]
     out = dict(compressibility=a.get("compressibility"), n_tau=a.get("n_tau"), lasted_many_tau=a.get("lasted_many_tau"))
-    if st.run_attrs("swapmc").get("kind") == "swapmc_chain":
+    if attrs.get("kind") == "swapmc_chain":
         out.update(lasted_many_tau=a.get("status") == 0, tau_alpha=a.get("tau_alpha"), swap_sweeps=a.get("sweeps"),
                    z_sigma=a.get("z_sigma"), z_drift_sigma=a.get("z_drift_sigma"), swapmc_message=a.get("message"))
     return out
