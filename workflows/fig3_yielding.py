@@ -76,13 +76,19 @@ def estimate_core_seconds(p: dict) -> float:
     """Sum of `granshear.pipeline.estimate_sample_seconds` over the preset's samples plus one
     swap-MC preparation per (phi_g, seed), shared by the P0 values (a cost model fitted to runs
     made here; see its NOTE)."""
-    from granshear.pipeline import estimate_prep_seconds, estimate_sample_seconds
+    from granshear.pipeline import estimate_prep_seconds
 
     tasks = tasks_for(p)
     preps = {prep_key(t): t for t in tasks}
-    return (sum(estimate_sample_seconds(dict({k: v for k, v in t.items() if k != "key"}, prep="shared"))
-                for t in tasks) + sum(estimate_prep_seconds({k: v for k, v in t.items() if k != "key"})
-                                      for t in preps.values()))
+    return (sum(shared_sample_seconds(t) for t in tasks)
+            + sum(estimate_prep_seconds({k: v for k, v in t.items() if k != "key"}) for t in preps.values()))
+
+
+def shared_sample_seconds(t: dict) -> float:
+    """`granshear.pipeline.estimate_sample_seconds` of task ``t`` without its (shared) swap MC."""
+    from granshear.pipeline import estimate_sample_seconds
+
+    return estimate_sample_seconds(dict({k: v for k, v in t.items() if k != "key"}, prep="shared"))
 
 
 def prep_key(t: dict) -> str:
@@ -121,8 +127,6 @@ def tasks_for(p: dict) -> list:
     # min_tau > 0: each preparation runs swap MC in chunks (the first `sweeps` long) until it
     # covers min_tau tau_alpha measured from F_s and its Z is stationary (pipeline.sample_task)
     chain = {} if not p.get("min_tau") else dict(min_tau=float(p["min_tau"]))
-    from granshear.pipeline import estimate_sample_seconds
-
     tasks = []
     # order: seed outermost (a run stopped early has the same number of samples in every group),
     # and within one seed the cheapest samples first by the cost model (P0 = 10 before P0 = 1e-2)
@@ -135,8 +139,7 @@ def tasks_for(p: dict) -> list:
                                        max_strain=p["max_strain"], step=steps[p0], seed=s, tol=p["tol"],
                                        dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive,
                                        **chain))
-        tasks += sorted(seed_tasks, key=lambda t: estimate_sample_seconds(
-            dict({k: v for k, v in t.items() if k != "key"}, prep="shared")))
+        tasks += sorted(seed_tasks, key=shared_sample_seconds)
     return tasks
 
 
@@ -191,12 +194,13 @@ def main(argv=None):
     if args.analyse_finished:
         from granshear.ensemble import sample_is_complete
 
+        planned = len(tasks)
         tasks = [t for t in tasks if sample_is_complete(out / "samples" / f"{t['key']}.h5", "sample")]
         if not tasks:
             raise SystemExit(f"error: --analyse-finished: no finished sample in {out / 'samples'}")
         summaries = [Store(out / "samples" / f"{t['key']}.h5", create=False).run_attrs("sample")["result"]
                      for t in tasks]
-        print(f"analysing the {len(tasks)} finished samples (of {len(tasks_for(p))})")
+        print(f"analysing the {len(tasks)} finished samples (of {planned})")
     else:
         tasks = with_shared_preps(tasks, out, run)
         summaries = run(sample_task, tasks, out / "samples", "sample")
