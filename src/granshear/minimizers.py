@@ -19,7 +19,7 @@ import numpy as np
 
 from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
 
-__all__ = ["MINIMIZERS", "NewtonParams", "resolve_minimizer", "relax"]
+__all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "resolve_minimizer", "relax"]
 
 #: name -> one-line description of every minimiser ``minimizer=`` accepts (``None`` = the default).
 MINIMIZERS = {
@@ -30,11 +30,38 @@ MINIMIZERS = {
     "hftn": "LAMMPS Hessian-free truncated Newton (reference only)",
     "newton": "hybrid: LAMMPS FIRE to a mean force newton_switch, then Newton with line search on the "
               "contact Hessian (granshear.newton), certified by LAMMPS' forces; FIRE fallback",
+    "plbfgs": "L-BFGS preconditioned by the Gauss-Newton stiffness of the touching and nearly touching pairs "
+              "(granshear.plbfgs), certified by LAMMPS' forces; FIRE from the start state where it fails",
 }
 
 
 @dataclass
-class NewtonParams(FireParams):
+class _HybridParams(FireParams):
+    """A minimiser of its own with LAMMPS FIRE phases (``fire()``: those phases' settings)."""
+
+    def fire(self, **over) -> FireParams:
+        """The plain FIRE settings (with ``over`` applied)."""
+        kw = {f.name: getattr(self, f.name) for f in fields(FireParams)}
+        kw.update(over)
+        return FireParams(**kw)
+
+    def _check(self, what: str, positive=(), counts=(), count_min: int = 0):
+        super().validate()
+        if self.min_style != "fire":
+            raise ValueError(f"min_style of the {what}'s FIRE phases must be 'fire', got {self.min_style!r}")
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        for name in counts:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < count_min:
+                raise ValueError(f"{name} must be an integer >= {count_min}, got {v!r}")
+        return self
+
+
+@dataclass
+class NewtonParams(_HybridParams):
     """`FireParams` (used by the FIRE phases) plus the Newton phase of ``minimizer="newton"``.
 
     newton_switch: FIRE runs until the mean residual force per particle is below it, then
@@ -62,24 +89,42 @@ class NewtonParams(FireParams):
     newton_unjammed: bool = False
 
     def validate(self):
-        super().validate()
-        if self.min_style != "fire":
-            raise ValueError(f"min_style of the newton hybrid's FIRE phases must be 'fire', got {self.min_style!r}")
-        for name in ("newton_switch", "newton_lam0", "newton_max_move", "newton_skin", "newton_close"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        for name in ("newton_maxiter", "newton_max_factorizations"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        return self._check("newton hybrid", ("newton_switch", "newton_lam0", "newton_max_move", "newton_skin",
+                                             "newton_close"), ("newton_maxiter", "newton_max_factorizations"), 0)
+
+
+@dataclass
+class PlbfgsParams(_HybridParams):
+    """`FireParams` (used where FIRE finishes or takes over) plus the preconditioned L-BFGS of
+    ``minimizer="plbfgs"`` (`granshear.plbfgs.plbfgs_minimize`).
+
+    plbfgs_mu: diagonal shift of the preconditioner (x k_v); plbfgs_grow: pairs with a gap below
+    grow x D_kl enter the preconditioner (the contacts an AQS step of ~1e-4 may close);
+    plbfgs_memory: L-BFGS pairs kept; plbfgs_maxiter: iterations before FIRE takes over from the
+    start state; plbfgs_max_move: largest displacement of one particle per step (mean
+    diameters); plbfgs_skin: Verlet skin of the contact model. Defaults measured in
+    benchmarks/bench_minimisers.py (docs/minimisers.md). The result is accepted only when LAMMPS'
+    own forces meet the paper's rule (mean residual force per particle < tol).
+    """
+
+    plbfgs_mu: float = 1e-3
+    plbfgs_grow: float = 1e-3
+    plbfgs_memory: int = 20
+    plbfgs_maxiter: int = 10_000
+    plbfgs_max_move: float = 0.05
+    plbfgs_skin: float = 0.1
+
+    def validate(self):
+        self._check("plbfgs minimiser", ("plbfgs_mu", "plbfgs_max_move", "plbfgs_skin"),
+                    ("plbfgs_memory", "plbfgs_maxiter"), 1)
+        g = self.plbfgs_grow
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not math.isfinite(g) or not 0 <= g < self.plbfgs_skin:
+            raise ValueError(f"plbfgs_grow must be a finite number in [0, plbfgs_skin = {self.plbfgs_skin:g}), got {g!r}")
         return self
 
-    def fire(self, **over) -> FireParams:
-        """The plain FIRE settings (with ``over`` applied)."""
-        kw = {f.name: getattr(self, f.name) for f in fields(FireParams)}
-        kw.update(over)
-        return FireParams(**kw)
+
+#: stored-dict key prefix -> parameter class (a dict without any of them is a plain FireParams)
+_PARAM_CLASSES = {"newton_": NewtonParams, "plbfgs_": PlbfgsParams}
 
 
 def resolve_minimizer(minimizer=None, **fire) -> FireParams:
@@ -93,7 +138,7 @@ def resolve_minimizer(minimizer=None, **fire) -> FireParams:
     elif isinstance(minimizer, FireParams):
         p = type(minimizer)(**asdict(minimizer))
     elif isinstance(minimizer, dict):
-        cls = NewtonParams if any(k.startswith("newton_") for k in minimizer) else FireParams
+        cls = next((c for pre, c in _PARAM_CLASSES.items() if any(k.startswith(pre) for k in minimizer)), FireParams)
         unknown = set(minimizer) - set(cls.__dataclass_fields__)
         if unknown:
             raise TypeError(f"unknown minimiser parameter(s) {sorted(unknown)} in the stored minimiser dict")
@@ -102,7 +147,7 @@ def resolve_minimizer(minimizer=None, **fire) -> FireParams:
         if minimizer not in MINIMIZERS:
             raise ValueError(f"minimizer must be one of {sorted(MINIMIZERS)} (or a FireParams, or None), "
                              f"got {minimizer!r}")
-        p = NewtonParams() if minimizer == "newton" else FireParams(min_style=minimizer)
+        p = {"newton": NewtonParams, "plbfgs": PlbfgsParams}.get(minimizer, lambda: FireParams(min_style=minimizer))()
     else:
         raise TypeError(f"minimizer must be a FireParams, a min_style string or None, got {type(minimizer).__name__}")
     for k, v in fire.items():
@@ -123,6 +168,8 @@ def relax(session: LammpsSession, params: FireParams, halt_energy_per_particle: 
     newton hybrid (`relax_newton`)."""
     if isinstance(params, NewtonParams):
         return relax_newton(session, params, halt_energy_per_particle)
+    if isinstance(params, PlbfgsParams):
+        return relax_plbfgs(session, params, halt_energy_per_particle)
     if params.min_style != "cg":
         return session.minimize(params, halt_energy_per_particle=halt_energy_per_particle)
     cap = cg_maxiter or max(2000, 20 * session.n)
@@ -218,21 +265,10 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
 
     def certify(out, how):
         nonlocal ev
-        session.set_positions(_recentred(out.x, x0, cell))
-        obs = session.observables()
         ev += 1
-        if obs["mean_force"] < p.tol:
-            return MinimizeResult(
-                converged=True, status="converged",
-                message=(f"converged: mean residual force {obs['mean_force']:.3e} (tol {p.tol:.1e}, LAMMPS) {how}, "
-                         f"{out.iterations} Newton iterations ({out.factorizations} factorisations, "
-                         f"max shift {out.lam_max:.1e})" + (f" [{'; '.join(notes)}]" if notes else "")),
-                iterations=it, evaluations=ev, restarts=0, mean_force=obs["mean_force"], max_force=obs["max_force"],
-                energy_per_particle=obs["energy_per_particle"], tol=p.tol, stop_reason="newton",
-                wall_time=time.perf_counter() - t0)
-        notes.append(f"newton converged in its model (mean force {out.mean_force:.2e}) but LAMMPS measured "
-                     f"{obs['mean_force']:.2e} >= tol")
-        return None
+        return _certified(session, _recentred(out.x, x0, cell), p.tol, -1.0, it, ev, t0, "newton",
+                          f"{how}, {out.iterations} Newton iterations ({out.factorizations} factorisations, "
+                          f"max shift {out.lam_max:.1e})", notes, out.mean_force)
 
     def newton(m, x):
         # NOTE: the last factorisation (this call's or the last minimum's) preconditions CG: in
@@ -320,10 +356,82 @@ def relax_newton(session: LammpsSession, params: NewtonParams, halt_energy_per_p
 
 
 def _combined(r2, it, ev, t0, notes, how, session, model, cell):
+    _fire_finished(r2, it, ev, t0, notes, how)
+    if r2.status == "converged":
+        _remember(session, model, cell)
+    return r2
+
+
+def _fire_finished(r2: MinimizeResult, it: int, ev: int, t0: float, notes: list, how: str) -> MinimizeResult:
+    """FIRE's result ``r2`` with the iterations/evaluations spent before it added, the whole
+    wall time, and the notes and ``how`` FIRE came to finish in its message."""
     r2.iterations += it
     r2.evaluations += ev
     r2.wall_time = time.perf_counter() - t0
     r2.message = f"{'; '.join(notes)}; {how}: {r2.message}"
-    if r2.status == "converged":
-        _remember(session, model, cell)
     return r2
+
+
+def _certified(session: LammpsSession, x, tol: float, halt: float, it: int, ev: int, t0: float, method: str,
+               how: str, notes: list, model_force: float) -> Optional[MinimizeResult]:
+    """Set ``x`` in the session and accept it if LAMMPS' own forces meet the paper's rule (mean
+    residual force per particle < tol), or, with ``halt`` > 0, if its E/N < halt (status
+    "halted_low_energy", as FIRE's early stop); else None, with the reason added to ``notes``."""
+    session.set_positions(x)
+    obs = session.observables()
+    status = ("converged" if obs["mean_force"] < tol else
+              "halted_low_energy" if halt > 0 and obs["energy_per_particle"] < halt else None)
+    if status is None:
+        notes.append(f"{method} converged in its model (mean force {model_force:.2e}) but LAMMPS measured "
+                     f"{obs['mean_force']:.2e} >= tol")
+        return None
+    return MinimizeResult(
+        converged=True, status=status,
+        message=(f"{status}: mean residual force {obs['mean_force']:.3e} (tol {tol:.1e}, LAMMPS) {how}"
+                 + (f" [{'; '.join(notes)}]" if notes else "")),
+        iterations=it, evaluations=ev, restarts=0, mean_force=obs["mean_force"], max_force=obs["max_force"],
+        energy_per_particle=obs["energy_per_particle"], tol=tol, stop_reason=method,
+        wall_time=time.perf_counter() - t0)
+
+
+def relax_plbfgs(session: LammpsSession, params: PlbfgsParams, halt_energy_per_particle: float = -1.0,
+                 _minimize=None) -> MinimizeResult:
+    """``minimizer="plbfgs"``: preconditioned L-BFGS on the contact model
+    (`granshear.plbfgs.plbfgs_minimize`) from the session's state to a model mean force tol/2
+    (or E/N < ``halt_energy_per_particle`` where that is > 0), accepted only if LAMMPS' own forces
+    meet the paper's rule. Otherwise: FIRE finishes from the L-BFGS state if L-BFGS converged in
+    its model (it is at that minimum), or the paper's FIRE runs from the START state if L-BFGS
+    failed (iteration budget, no descent step, an exception): FIRE then chooses the basin exactly
+    as the paper's run. Every fallback is named in the message; FIRE's failure raises
+    `NotConvergedError`. Evaluations = L-BFGS' energy/force evaluations + LAMMPS' (certificate,
+    FIRE). The centre of mass is kept (FIRE conserves it)."""
+    from . import newton as nw
+    from . import plbfgs as pl
+
+    run = _minimize or pl.plbfgs_minimize
+    t0 = time.perf_counter()
+    p = params.validate()
+    cell = _cell(session)
+    x0 = session.positions()
+    notes: list = []
+    ev = it = 0
+    try:
+        m = nw.ContactModel(session.diameters, cell, k_v=session.k_v, skin=p.plbfgs_skin)
+        out = run(m, x0, ftol=0.5 * p.tol, memory=p.plbfgs_memory, mu=p.plbfgs_mu, grow=p.plbfgs_grow,
+                  max_iter=p.plbfgs_maxiter, max_move=p.plbfgs_max_move, halt_energy=halt_energy_per_particle)
+        ev, it = out.evaluations + 1, out.iterations
+        if out.converged:
+            r = _certified(session, _recentred(out.x, x0, cell), p.tol, halt_energy_per_particle, it, ev, t0,
+                           "plbfgs", f"after {out.iterations} preconditioned L-BFGS iterations ({out.reason})",
+                           notes, out.mean_force)
+            if r is not None:
+                return r
+            r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
+            return _fire_finished(r2, it, ev, t0, notes, "FIRE finishes from the L-BFGS state")
+        notes.append(f"plbfgs stopped after {out.iterations} iterations at mean force {out.mean_force:.1e} "
+                     f"({out.reason})")
+    except Exception as exc:  # the model must never take the run down
+        notes.append(f"plbfgs raised {type(exc).__name__}: {exc}")
+    session.set_positions(x0)
+    r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
+    return _fire_finished(r2, it, ev, t0, notes, "the paper's FIRE from the start state")

@@ -1,0 +1,204 @@
+"""minimizer="plbfgs" (granshear.plbfgs, granshear.minimizers.relax_plbfgs): the preconditioner,
+the line search below the energy's precision, the same minimum as the paper's FIRE (2D, 3D,
+rattlers, AQS steps, just before a plastic event), unjammed packings, and failures that fall back
+to FIRE and say so."""
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+from granshear import newton as nw
+from granshear import plbfgs as pl
+from granshear.contacts import find_contacts, rattlers
+from granshear.lammps_runtime import FireParams, LammpsSession
+from granshear.minimizers import MINIMIZERS, PlbfgsParams, relax, relax_plbfgs, resolve_minimizer
+from granshear.packing import random_packing
+from test_minimizers import _cell, _jammed, _same_minimum, _strain
+
+
+# ---------------------------------------------------------------------- the switch
+def test_plbfgs_resolves_and_stored_params_resume():
+    p = resolve_minimizer("plbfgs", plbfgs_grow=2e-3)
+    assert isinstance(p, PlbfgsParams) and isinstance(p, FireParams) and p.plbfgs_grow == 2e-3
+    assert resolve_minimizer(asdict(p)) == p and type(resolve_minimizer(asdict(p))) is PlbfgsParams
+    assert "plbfgs" in MINIMIZERS
+    assert type(p.fire()) is FireParams and p.fire().tol == p.tol
+
+
+@pytest.mark.parametrize("bad,match", [(dict(plbfgs_mu=0.0), "plbfgs_mu"), (dict(plbfgs_mu=float("inf")), "plbfgs_mu"),
+                                       (dict(plbfgs_grow=-1e-3), "plbfgs_grow"), (dict(plbfgs_grow=0.5), "plbfgs_grow"),
+                                       (dict(plbfgs_memory=0), "plbfgs_memory"), (dict(plbfgs_maxiter=2.5), "plbfgs_maxiter"),
+                                       (dict(min_style="cg"), "min_style")])
+def test_bad_plbfgs_params_name_the_parameter_and_range(bad, match):
+    with pytest.raises(ValueError, match=match):
+        resolve_minimizer("plbfgs", **bad)
+
+
+# ---------------------------------------------------------------------- the pieces
+def test_preconditioner_is_the_gauss_newton_hessian_of_the_near_pairs_plus_the_shift():
+    s = _jammed(48, 3, 0.70)
+    _strain(s, 1e-3)
+    x = s.positions()
+    m = nw.ContactModel(s.diameters, _cell(s))
+    _, _, c = m.evaluate(x)
+    P0 = pl.preconditioner(m, x, mu=1e-3, grow=0.0).toarray()
+    G = m.hessian(c, gauss_newton=True).toarray()
+    assert np.allclose(P0, G + 1e-3 * m.k_v * np.eye(G.shape[0]), atol=1e-9)
+    assert np.linalg.eigvalsh(P0).min() == pytest.approx(1e-3 * m.k_v, rel=1e-6)   # PD by the shift
+    P1 = pl.preconditioner(m, x, mu=1e-3, grow=0.05).toarray()
+    assert np.count_nonzero(P1) > np.count_nonzero(P0)                              # near pairs added
+    with pytest.raises(ValueError, match="grow"):
+        pl.preconditioner(m, x, mu=1e-3, grow=m.skin)
+    with pytest.raises(ValueError, match="mu"):
+        pl.preconditioner(m, x, mu=-1.0, grow=0.0)
+    s.close()
+
+
+def test_line_search_works_below_the_energy_precision():
+    """Near a minimum U cannot resolve the decrease (relative changes < 1e-16): the line search
+    must still find the step from phi' alone, and refuse an ascent direction."""
+    s = _jammed(48, 3, 0.70)
+    m = nw.ContactModel(s.diameters, _cell(s))
+    x = s.positions()
+    U, F, c = m.evaluate(x)
+    p = 1e-9 * F / np.abs(F).max()          # a tiny descent step: U + 1e-9 |F| dx is not resolved
+    got = pl.gradient_line_search(m, x, p, U, F, max_move=0.05)
+    assert got is not None and got[0] > 0
+    assert pl.gradient_line_search(m, x, -p, U, F, max_move=0.05) is None   # not a descent direction
+    s.close()
+
+
+# ---------------------------------------------------------------------- same minimum as FIRE
+@pytest.mark.parametrize("d,phi", [(2, 0.86), (3, 0.67)])
+def test_plbfgs_and_fire_reach_the_same_minima_over_aqs_steps(d, phi):
+    s = _jammed(64, d, phi, seed=1)
+    pf, pp = resolve_minimizer("fire"), resolve_minimizer("plbfgs")
+    n_own = 0
+    for step in range(4):
+        _strain(s, 1e-3)
+        x_aff = s.positions()
+        rf = relax(s, pf)
+        a, oa = s.packing(), s.observables()
+        s.set_positions(x_aff)
+        rp = relax(s, pp)
+        b, ob = s.packing(), s.observables()
+        assert rp.converged and ob["mean_force"] < 1e-11          # LAMMPS' own certificate
+        dx, same_net = _same_minimum(a, b)
+        assert dx < 1e-8 and same_net, (step, dx, rp.message)
+        assert ob["shear_stress"] == pytest.approx(oa["shear_stress"], abs=1e-9 * oa["pressure"])
+        assert ob["pressure"] == pytest.approx(oa["pressure"], rel=1e-9)
+        n_own += rp.stop_reason == "plbfgs"
+        assert rp.evaluations < rf.evaluations                      # the point of it
+        s.set_positions(a.positions)                                # the chain follows FIRE
+    assert n_own == 4
+    s.close()
+
+
+def test_packing_with_rattlers_reaches_the_same_minimum():
+    s = _jammed(80, 3, 0.655, seed=3)
+    assert rattlers(find_contacts(s.packing()), 3).sum() > 0
+    _strain(s, 2e-3)
+    x_aff = s.positions()
+    relax(s, resolve_minimizer("fire"))
+    a = s.packing()
+    s.set_positions(x_aff)
+    r = relax(s, resolve_minimizer("plbfgs"))
+    dx, same_net = _same_minimum(a, s.packing())
+    assert r.converged and r.stop_reason == "plbfgs" and s.mean_force() < 1e-11 and dx < 1e-8 and same_net, r.message
+    s.close()
+
+
+def test_before_a_plastic_event_plbfgs_returns_a_minimum_not_a_saddle():
+    """From the last state before a stress drop (found with FIRE), one more step: plbfgs must
+    return a state that LAMMPS certifies and whose non-rattler Hessian is positive semi-definite."""
+    s = _jammed(40, 2, 0.86, seed=4)
+    pf = resolve_minimizer("fire")
+    sig, before = s.shear_stress(), None
+    for _ in range(300):
+        x_prev, (_, t_prev) = s.positions(), s.box()
+        _strain(s, 1e-3)
+        relax(s, pf)
+        new = s.shear_stress()
+        if new < sig - 1e-3 * abs(s.pressure()):
+            before = (x_prev, t_prev)
+            break
+        sig = new
+    assert before is not None, "no plastic event found"
+    s.command(f"change_box all xy final {float(before[1][0])!r} remap units box")
+    s.set_positions(before[0])
+    _strain(s, 1e-3)
+    r = relax(s, resolve_minimizer("plbfgs"))
+    assert r.converged and s.mean_force() < 1e-11
+    p = s.packing()
+    m = nw.ContactModel(p.diameters, p.cell)
+    _, _, c = m.evaluate(p.positions)
+    keep = np.flatnonzero(~rattlers(c, 2))
+    dof = (keep[:, None] * 2 + np.arange(2)).ravel()
+    w = np.linalg.eigvalsh(m.hessian(c).toarray()[np.ix_(dof, dof)])
+    assert w.min() > -1e-8 * w.max()
+    s.close()
+
+
+# ---------------------------------------------------------------------- unjammed, failures
+def test_unjammed_packing_reaches_zero_energy_and_honours_the_early_stop():
+    s = LammpsSession(random_packing(40, 3, 0.40, seed=2))
+    r = relax(s, resolve_minimizer("plbfgs"))
+    assert r.converged and s.mean_force() < 1e-11 and s.energy_per_particle() < 1e-20
+    s2 = LammpsSession(random_packing(40, 3, 0.40, seed=2))
+    r2 = relax(s2, resolve_minimizer("plbfgs"), halt_energy_per_particle=1e-13)
+    assert r2.status == "halted_low_energy" and s2.energy_per_particle() < 1e-13
+    assert r2.evaluations <= r.evaluations
+    s.close()
+    s2.close()
+
+
+def test_failures_fall_back_to_the_papers_fire_from_the_start_state_and_say_so():
+    def failing(model, x, **kw):
+        return nw.NewtonOutcome(x + 0.01, False, 3, 3, 1, "forced failure", 1.0, 0.0)   # a moved state
+
+    def raising(model, x, **kw):
+        raise spla.MatrixRankWarning("forced")
+
+    s = _jammed(48, 3, 0.70, seed=5)
+    _strain(s, 1e-3)
+    x_aff = s.positions()
+    relax(s, resolve_minimizer("fire"))
+    ref = s.packing()
+    for fake, word in ((failing, "forced failure"), (raising, "raised MatrixRankWarning")):
+        s.set_positions(x_aff)
+        r = relax_plbfgs(s, resolve_minimizer("plbfgs"), _minimize=fake)
+        assert r.converged and s.mean_force() < 1e-11
+        assert word in r.message and "FIRE from the start state" in r.message and r.stop_reason != "plbfgs"
+        dx, same = _same_minimum(ref, s.packing())       # exactly FIRE's minimum from x_aff
+        assert dx < 1e-12 and same
+    # a real budget failure: 2 iterations cannot reach 1e-11
+    s.set_positions(x_aff)
+    r = relax(s, resolve_minimizer("plbfgs", plbfgs_maxiter=2))
+    assert r.converged and "max_iter 2 reached" in r.message and r.stop_reason != "plbfgs"
+    s.close()
+
+
+def test_model_says_converged_but_lammps_disagrees_then_fire_finishes():
+    def lying(model, x, **kw):
+        return nw.NewtonOutcome(x, True, 1, 1, 1, "converged", 0.0, 0.0)   # the affine state is no minimum
+
+    s = _jammed(48, 3, 0.70, seed=5)
+    _strain(s, 1e-3)
+    r = relax_plbfgs(s, resolve_minimizer("plbfgs"), _minimize=lying)
+    assert r.converged and s.mean_force() < 1e-11
+    assert "LAMMPS measured" in r.message and "FIRE finishes" in r.message
+    s.close()
+
+
+def test_aqs_through_the_switch_gives_the_fire_curve():
+    from granshear.shear import aqs
+
+    s = _jammed(48, 2, 0.86, seed=6)
+    p = s.packing()
+    s.close()
+    a = aqs(p, 5e-3, 1e-3)
+    b = aqs(p, 5e-3, 1e-3, minimizer="plbfgs")
+    assert b.params["minimizer"]["plbfgs_grow"] == 1e-3
+    assert np.allclose(b.stress, a.stress, rtol=0, atol=1e-8 * float(np.max(a.pressure)))
+    assert np.allclose(b.pressure, a.pressure, rtol=1e-8)
