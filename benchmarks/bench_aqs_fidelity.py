@@ -74,6 +74,9 @@ VARIANTS = [
     # the two savings together: adaptive steps with a looser tolerance
     _v(1e-4, tol=1e-6, controller="adaptive", max_step=2e-3, group="combo"),
     _v(1e-4, tol=1e-7, controller="adaptive", max_step=5e-4, group="combo"),
+    # issue 14: the preconditioned L-BFGS minimiser (granshear.plbfgs) at the paper's step and at
+    # the central run's near-jamming step, against the paper's FIRE from the same states
+    _v(1e-4, minimizer="plbfgs", group="plbfgs"), _v(5e-4, minimizer="plbfgs", group="plbfgs"),
 ]
 REFERENCE = VARIANTS[0]["name"]  # delta eps = 1e-4, tol 1e-11, FIRE: the paper's protocol
 
@@ -112,6 +115,7 @@ PHASES = [
     (1e-2, "fine", 0.002), (10.0, "fine", 0.004), (1e-2, "halt", 0.004), (1e-2, "halt", 0.01),
     (10.0, "tol", 0.004), (10.0, "tol", 0.01), (1e-2, "tol", 0.004), (1e-2, "tol", 0.01),
     (10.0, "combo", 0.004), (10.0, "combo", 0.01), (1e-2, "combo", 0.004), (1e-2, "combo", 0.01),
+    (1e-2, "plbfgs", 0.004), (10.0, "plbfgs", 0.004), (1e-2, "plbfgs", 0.01), (10.0, "plbfgs", 0.01),
     # to the stress peak (N = 500: eps ~ 0.1-0.2), the cheap P0 = 10 first
     (10.0, "main", 0.02), (10.0, "main", 0.05), (10.0, "main", 0.1), (10.0, "main", 0.15), (10.0, "main", 0.2),
     (1e-2, "main", 0.02), (1e-2, "main", 0.04), (1e-2, "main", 0.06), (1e-2, "main", 0.1), (1e-2, "main", 0.15),

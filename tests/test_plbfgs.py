@@ -55,13 +55,27 @@ def test_preconditioner_is_the_gauss_newton_hessian_of_the_near_pairs_plus_the_s
     s.close()
 
 
+@pytest.mark.parametrize("d,phi", [(2, 0.88), (3, 0.70)])
+def test_numba_energy_forces_match_the_contact_model_and_lammps(d, phi):
+    s = _jammed(48, d, phi)
+    _strain(s, 0.013)
+    x = s.positions()
+    m = nw.ContactModel(s.diameters, _cell(s))
+    U, F, _ = m.evaluate(x)
+    U2, F2 = m.energy_forces(x)
+    assert U2 == pytest.approx(U, rel=1e-12), (U2, U)
+    assert np.abs(F2 - F).max() < 1e-13 * np.abs(F).max(), np.abs(F2 - F).max()
+    assert np.allclose(F2, s.forces(), atol=1e-10)
+    s.close()
+
+
 def test_line_search_works_below_the_energy_precision():
     """Near a minimum U cannot resolve the decrease (relative changes < 1e-16): the line search
     must still find the step from phi' alone, and refuse an ascent direction."""
     s = _jammed(48, 3, 0.70)
     m = nw.ContactModel(s.diameters, _cell(s))
     x = s.positions()
-    U, F, c = m.evaluate(x)
+    U, F = m.energy_forces(x)
     p = 1e-9 * F / np.abs(F).max()          # a tiny descent step: U + 1e-9 |F| dx is not resolved
     got = pl.gradient_line_search(m, x, p, U, F, max_move=0.05)
     assert got is not None and got[0] > 0
@@ -147,8 +161,15 @@ def test_unjammed_packing_reaches_zero_energy_and_honours_the_early_stop():
     assert r.converged and s.mean_force() < 1e-11 and s.energy_per_particle() < 1e-20
     s2 = LammpsSession(random_packing(40, 3, 0.40, seed=2))
     r2 = relax(s2, resolve_minimizer("plbfgs"), halt_energy_per_particle=1e-13)
-    assert r2.status == "halted_low_energy" and s2.energy_per_particle() < 1e-13
+    assert r2.status in ("halted_low_energy", "converged") and s2.energy_per_particle() < 1e-13
     assert r2.evaluations <= r.evaluations
+    # the early stop itself: E/N below the threshold ends it before the forces are converged
+    x = LammpsSession(random_packing(40, 3, 0.40, seed=2))
+    m = nw.ContactModel(x.diameters, _cell(x))
+    out = pl.plbfgs_minimize(m, x.positions(), 5e-12, halt_energy=1e-8)
+    U, F = m.energy_forces(out.x)
+    assert out.converged and out.reason == "halted_low_energy" and U / 40 < 1e-8 and out.mean_force > 5e-12
+    x.close()
     s.close()
     s2.close()
 
@@ -172,6 +193,13 @@ def test_failures_fall_back_to_the_papers_fire_from_the_start_state_and_say_so()
         assert word in r.message and "FIRE from the start state" in r.message and r.stop_reason != "plbfgs"
         dx, same = _same_minimum(ref, s.packing())       # exactly FIRE's minimum from x_aff
         assert dx < 1e-12 and same
+    # refreshing the preconditioner often changes the path, not the minimum
+    s.set_positions(x_aff)
+    out = pl.plbfgs_minimize(nw.ContactModel(s.diameters, _cell(s)), x_aff, 5e-12, refresh=3)
+    assert out.converged and out.factorizations > 1
+    s.set_positions(out.x - (out.x - x_aff).mean(0))
+    dx, same = _same_minimum(ref, s.packing())
+    assert dx < 1e-8 and same and s.mean_force() < 1e-11
     # a real budget failure: 2 iterations cannot reach 1e-11
     s.set_positions(x_aff)
     r = relax(s, resolve_minimizer("plbfgs", plbfgs_maxiter=2))
@@ -199,6 +227,6 @@ def test_aqs_through_the_switch_gives_the_fire_curve():
     s.close()
     a = aqs(p, 5e-3, 1e-3)
     b = aqs(p, 5e-3, 1e-3, minimizer="plbfgs")
-    assert b.params["minimizer"]["plbfgs_grow"] == 1e-3
+    assert b.params["minimizer"]["plbfgs_grow"] == 1e-3 and b.params["minimizer"]["plbfgs_memory"] == 100
     assert np.allclose(b.stress, a.stress, rtol=0, atol=1e-8 * float(np.max(a.pressure)))
     assert np.allclose(b.pressure, a.pressure, rtol=1e-8)

@@ -100,7 +100,8 @@ class PlbfgsParams(_HybridParams):
 
     plbfgs_mu: diagonal shift of the preconditioner (x k_v); plbfgs_grow: pairs with a gap below
     grow x D_kl enter the preconditioner (the contacts an AQS step of ~1e-4 may close);
-    plbfgs_memory: L-BFGS pairs kept; plbfgs_maxiter: iterations before FIRE takes over from the
+    plbfgs_memory: L-BFGS pairs kept; plbfgs_refresh: iterations between rebuilds of the
+    preconditioner at the current state (0: never); plbfgs_maxiter: iterations before FIRE takes over from the
     start state; plbfgs_max_move: largest displacement of one particle per step (mean
     diameters); plbfgs_skin: Verlet skin of the contact model. Defaults measured in
     benchmarks/bench_minimisers.py (docs/minimisers.md). The result is accepted only when LAMMPS'
@@ -109,7 +110,8 @@ class PlbfgsParams(_HybridParams):
 
     plbfgs_mu: float = 1e-3
     plbfgs_grow: float = 1e-3
-    plbfgs_memory: int = 20
+    plbfgs_memory: int = 100
+    plbfgs_refresh: int = 200
     plbfgs_maxiter: int = 10_000
     plbfgs_max_move: float = 0.05
     plbfgs_skin: float = 0.1
@@ -117,6 +119,7 @@ class PlbfgsParams(_HybridParams):
     def validate(self):
         self._check("plbfgs minimiser", ("plbfgs_mu", "plbfgs_max_move", "plbfgs_skin"),
                     ("plbfgs_memory", "plbfgs_maxiter"), 1)
+        self._check("plbfgs minimiser", (), ("plbfgs_refresh",), 0)
         g = self.plbfgs_grow
         if isinstance(g, bool) or not isinstance(g, (int, float)) or not math.isfinite(g) or not 0 <= g < self.plbfgs_skin:
             raise ValueError(f"plbfgs_grow must be a finite number in [0, plbfgs_skin = {self.plbfgs_skin:g}), got {g!r}")
@@ -418,7 +421,8 @@ def relax_plbfgs(session: LammpsSession, params: PlbfgsParams, halt_energy_per_p
     try:
         m = nw.ContactModel(session.diameters, cell, k_v=session.k_v, skin=p.plbfgs_skin)
         out = run(m, x0, ftol=0.5 * p.tol, memory=p.plbfgs_memory, mu=p.plbfgs_mu, grow=p.plbfgs_grow,
-                  max_iter=p.plbfgs_maxiter, max_move=p.plbfgs_max_move, halt_energy=halt_energy_per_particle)
+                  max_iter=p.plbfgs_maxiter, max_move=p.plbfgs_max_move, halt_energy=halt_energy_per_particle,
+                  refresh=p.plbfgs_refresh)
         ev, it = out.evaluations + 1, out.iterations
         if out.converged:
             r = _certified(session, _recentred(out.x, x0, cell), p.tol, halt_energy_per_particle, it, ev, t0,

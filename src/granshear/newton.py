@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -29,6 +30,32 @@ from scipy.spatial import cKDTree
 from .contacts import Contacts, rattlers
 
 __all__ = ["ContactModel", "BondModel", "network", "NewtonOutcome", "newton_minimize", "factor_pd"]
+
+
+@nb.njit(cache=True)
+def _pair_energy_forces(x, i, j, T, dij, k_v):
+    """U and F (N, d) of the harmonic contact law over the listed pairs (those with r < D_kl
+    count): the hot loop of `ContactModel.energy_forces`."""
+    n, d = x.shape
+    F = np.zeros((n, d))
+    U = 0.0
+    for c in range(i.size):
+        a, b = i[c], j[c]
+        r2 = 0.0
+        for q in range(d):
+            rq = x[a, q] - x[b, q] - T[c, q]
+            r2 += rq * rq
+        D = dij[c]
+        if r2 < D * D:
+            r = np.sqrt(r2)
+            h = 1.0 - r / D
+            U += 0.5 * k_v * h * h
+            f = k_v / D * h / r
+            for q in range(d):
+                rq = x[a, q] - x[b, q] - T[c, q]
+                F[a, q] += f * rq
+                F[b, q] -= f * rq
+    return U, F
 
 
 class ContactModel:
@@ -88,6 +115,15 @@ class ContactModel:
         for a in range(self.d):
             F[:, a] = np.bincount(i, f[:, a], self.n) - np.bincount(j, f[:, a], self.n)
         return U, F, Contacts(pairs=np.stack([i, j], 1), vectors=r, distances=dist, dij=dij, n=self.n)
+
+    def energy_forces(self, x):
+        """(U, F (N, d)) at positions ``x``, without the contact list (numba; the same law and
+        Verlet list as `evaluate`, which it matches to rounding)."""
+        x = np.ascontiguousarray(x, dtype=float)
+        if self._xref is None or np.max(np.abs(x - self._xref)) > 0.5 * self.skin:
+            self._build(x)
+        self.evaluations += 1
+        return _pair_energy_forces(x, self.i, self.j, np.ascontiguousarray(self.T), self.dij, self.k_v)
 
     def hessian(self, c: Contacts, gauss_newton: bool = False) -> sp.csr_matrix:
         """Full (N d) x (N d) Hessian of the overlapping contacts ``c`` (CSR); ``gauss_newton``:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -52,7 +53,7 @@ def preconditioner(model: ContactModel, x, mu: float, grow: float) -> sp.csc_mat
     if not (math.isfinite(grow) and 0 <= grow < model.skin):
         raise ValueError(f"grow must be a finite number in [0, skin = {model.skin:g}), got {grow!r}")
     x = np.asarray(x, float)
-    model.evaluate(x)            # (re)builds the Verlet list if needed
+    model.energy_forces(x)       # (re)builds the Verlet list if needed
     model.evaluations -= 1       # not a force evaluation of the minimiser
     r = x[model.i] - x[model.j] - model.T
     dist = np.sqrt(np.einsum("ca,ca->c", r, r))
@@ -65,7 +66,7 @@ def preconditioner(model: ContactModel, x, mu: float, grow: float) -> sp.csc_mat
 
 def gradient_line_search(model: ContactModel, x, p, U0: float, F0, max_move: float, c1: float = 1e-4,
                          c2: float = 0.9, max_evals: int = 20, resolvable: float = 1e-10):
-    """Step t along ``p`` (N, d): (t, U, F, contacts) of the first trial point that meets
+    """Step t along ``p`` (N, d): (t, U, F) of the first trial point that meets
     sufficient decrease (only where c1 t |phi'(0)| > resolvable |U0|) and |phi'(t)| <= c2 |phi'(0)|,
     else the best point with phi'(t) <= 0 found in ``max_evals`` evaluations, else None (also if
     p is not a descent direction). Trial steps: t = 1 (capped so that no particle moves more than
@@ -80,7 +81,7 @@ def gradient_line_search(model: ContactModel, x, p, U0: float, F0, max_move: flo
     lo, hi, best = (0.0, d0), None, None
     floor = resolvable * abs(U0)
     for _ in range(max_evals):
-        U, F, c = model.evaluate(x + t * p)
+        U, F = model.energy_forces(x + t * p)
         if not math.isfinite(U):
             hi = (t, abs(d0))
         else:
@@ -89,7 +90,7 @@ def gradient_line_search(model: ContactModel, x, p, U0: float, F0, max_move: flo
             if uphill or d > c2 * abs(d0):
                 hi = (t, d)
             else:
-                lo, best = (t, d), (t, U, F, c)
+                lo, best = (t, d), (t, U, F)
                 if d >= -c2 * abs(d0) or t >= t_cap:
                     return best
         if hi is None:
@@ -101,27 +102,64 @@ def gradient_line_search(model: ContactModel, x, p, U0: float, F0, max_move: flo
     return best
 
 
-def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 20, mu: float = 1e-3,
+@nb.njit(cache=True)
+def _two_loop_first(S, Y, R, newest, count, q):
+    """First loop of the L-BFGS recursion (newest pair first) over the ring buffers S, Y (m, n),
+    R = 1/(s.y) (m,): updates q in place, returns the alphas (by age, newest first)."""
+    m = S.shape[0]
+    al = np.zeros(count)
+    for k in range(count):
+        c = (newest - k) % m
+        a = R[c] * np.dot(S[c], q)
+        al[k] = a
+        q -= a * Y[c]
+    return al
+
+
+@nb.njit(cache=True)
+def _two_loop_second(S, Y, R, newest, count, z, al):
+    """Second loop (oldest pair first): z <- z + (alpha - rho y.z) s, in place."""
+    m = S.shape[0]
+    for k in range(count - 1, -1, -1):
+        c = (newest - k) % m
+        z += (al[k] - R[c] * np.dot(Y[c], z)) * S[c]
+
+
+def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu: float = 1e-3,
                     grow: float = 1e-3, max_iter: int = 10_000, max_move: float = 0.05,
-                    halt_energy: float = -1.0) -> NewtonOutcome:
+                    halt_energy: float = -1.0, refresh: int = 0) -> NewtonOutcome:
     """L-BFGS with H0 = P^{-1} (`preconditioner` at ``x0``) from ``x0`` until the mean residual
     force per particle of the model < ``ftol`` (or U/N < ``halt_energy`` if that is > 0: reason
     "halted_low_energy", converged=True). ``memory``: number of (s, y) pairs kept. Stops with
     converged=False after ``max_iter`` iterations or when no descent step is found even along
-    the preconditioned gradient. Returns a `NewtonOutcome` (factorizations = 1, lam_max = mu k_v)."""
+    the preconditioned gradient. ``refresh`` > 0: P is rebuilt at the current state every
+    ``refresh`` iterations (the network of a long minimisation is no longer the start's), and
+    once more before giving up on a failed line search. Returns a `NewtonOutcome`
+    (factorizations = P's factorisations, lam_max = mu k_v)."""
     if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 1:
         raise ValueError(f"memory must be an integer >= 1 (L-BFGS pairs kept), got {memory!r}")
     if not (math.isfinite(ftol) and ftol > 0):
         raise ValueError(f"ftol must be a finite number > 0 (mean residual force per particle), got {ftol!r}")
     x = np.array(x0, float)
     ev0 = model.evaluations
-    lu = spla.splu(preconditioner(model, x, mu, grow), permc_spec="MMD_AT_PLUS_A")
-    U, F, _ = model.evaluate(x)
-    S, Y, R = [], [], []
+    if isinstance(refresh, bool) or not isinstance(refresh, (int, np.integer)) or refresh < 0:
+        raise ValueError(f"refresh must be an integer >= 0 (iterations between preconditioner rebuilds), got {refresh!r}")
+
+    def factor(xx):
+        # P is symmetric positive definite: SuperLU's symmetric mode (diagonal pivots) halves the
+        # fill of the general LU (measured N = 1000, 3D: 0.79e6 against 1.37e6 nonzeros)
+        return spla.splu(preconditioner(model, xx, mu, grow), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                         options=dict(SymmetricMode=True))
+
+    lu, nfac, last_fac = factor(x), 1, 0
+    U, F = model.energy_forces(x)
+    m = int(memory)
+    S, Y, R = np.zeros((m, x.size)), np.zeros((m, x.size)), np.zeros(m)
+    newest, count = -1, 0
     n_pos = model.n
 
     def done(conv, it, reason):
-        return NewtonOutcome(x, conv, it, model.evaluations - ev0, 1, reason, _mean_force(F), mu * model.k_v)
+        return NewtonOutcome(x, conv, it, model.evaluations - ev0, nfac, reason, _mean_force(F), mu * model.k_v)
 
     for it in range(max_iter):
         if not math.isfinite(U):
@@ -130,33 +168,36 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 20, mu: 
             return done(True, it, "converged")
         if halt_energy > 0 and U / n_pos < halt_energy:
             return done(True, it, "halted_low_energy")
+        if refresh and it - last_fac >= refresh:
+            lu, nfac, last_fac = factor(x), nfac + 1, it
         g = -F.ravel()
         q = g.copy()
-        al = []
-        for s, y, rho in zip(reversed(S), reversed(Y), reversed(R)):
-            a = rho * (s @ q)
-            al.append(a)
-            q -= a * y
+        al = _two_loop_first(S, Y, R, newest, count, q)
+        # NOTE: no scaling H0 = gamma P^-1 (gamma = s.y / s.P s, the usual L-BFGS choice): measured
+        # (N = 256, P0 = 1e-2, 10 AQS steps) it needs 3-4x MORE evaluations; P's own scale is right
         z = lu.solve(q)
-        for (s, y, rho), a in zip(zip(S, Y, R), reversed(al)):
-            z += (a - rho * (y @ z)) * s
+        _two_loop_second(S, Y, R, newest, count, z, al)
         p = -z.reshape(x.shape)
-        ls = gradient_line_search(model, x, p, U, F, max_move) if S else None
+        ls = gradient_line_search(model, x, p, U, F, max_move) if count else None
         if ls is None:   # first step, lost descent or no step: restart along -P^{-1} g
-            S.clear(), Y.clear(), R.clear()
+            newest, count = -1, 0
             p = -lu.solve(g).reshape(x.shape)
             ls = gradient_line_search(model, x, p, U, F, max_move)
+            if ls is None and refresh and last_fac != it:
+                lu, nfac, last_fac = factor(x), nfac + 1, it
+                p = -lu.solve(g).reshape(x.shape)
+                ls = gradient_line_search(model, x, p, U, F, max_move)
             if ls is None:
                 return done(False, it, "no descent step along the preconditioned gradient")
-        t, U1, F1, _ = ls
+        t, U1, F1 = ls
         s = (t * p).ravel()
         y = (F - F1).ravel()
         x = x + t * p
         U, F = U1, F1
         sy = float(s @ y)
         if sy > 1e-300:
-            S.append(s), Y.append(y), R.append(1.0 / sy)
-            if len(S) > memory:
-                S.pop(0), Y.pop(0), R.pop(0)
+            newest = (newest + 1) % m
+            S[newest], Y[newest], R[newest] = s, y, 1.0 / sy
+            count = min(count + 1, m)
     return done(_mean_force(F) < ftol, max_iter,
                 "converged" if _mean_force(F) < ftol else f"max_iter {max_iter} reached")
