@@ -41,6 +41,10 @@ METHODS = {
     "newton": dict(minimizer="newton"),
     "fire tol 1e-12": dict(minimizer="fire", tol=1e-12),   # FIRE's own precision at the paper's tol
     "newton (switch 1e-8)": dict(minimizer="newton", newton_switch=1e-8),
+    "plbfgs": dict(minimizer="plbfgs"),
+    "plbfgs fire-first 5000": dict(minimizer="plbfgs", plbfgs_fire_first=5000),
+    # FIRE's own choice of basin: the paper's FIRE with a smaller largest step (tmax 1 against 2)
+    "fire tmax 1": dict(minimizer="fire", tmax=1.0),
 }
 
 
@@ -136,7 +140,7 @@ def sec_aqs(args):
                               frac_same_network=float(np.mean([r["contacts_only_fire"] == r["contacts_only_other"] == 0
                                                                for r in rr])),
                               frac_same_loose=float(np.mean([r["same_loose"] for r in rr])),
-                              frac_newton_finished=float(np.mean([r["stop"] == "newton" for r in rr])),
+                              frac_newton_finished=float(np.mean([r["stop"] in ("newton", "plbfgs") for r in rr])),
                               dx_max_median=float(np.median([r["dx_max"] for r in rr])))
     for name in summ:
         summ[name]["evaluation_ratio_fire_over_this"] = summ["fire"]["evaluations_mean"] / summ[name]["evaluations_mean"]
@@ -181,7 +185,7 @@ def plot():
             axes[0, col].semilogy(st, [r["evaluations"] for r in rr], "o-", ms=3,
                                   label=f"{name}: {sm['evaluations_mean']:.0f}/step")
             axes[1, col].semilogy(st, [r["wall"] for r in rr], "o-", ms=3, label=f"{name}: {sm['wall_mean']:.2f} s/step")
-        axes[0, col].set_title(f"AQS 3D N={c['n']} P0={c['p0']:g} (delta eps = 1e-4)", fontsize=9)
+        axes[0, col].set_title(f"AQS 3D N={c['n']} P0={c['p0']:g} (delta eps = {c.get('step', 1e-4):g})", fontsize=9)
         axes[0, col].set_ylabel("force evaluations per step")
         axes[1, col].set_ylabel("wall time per step [s] (loaded 2-core machine)")
         axes[1, col].set_xlabel("step")
@@ -196,7 +200,7 @@ def table() -> str:
     same minimum (jammed steps), how often Newton finished."""
     data = json.loads(OUT.read_text())
     lines = ["| method | N | P0 | steps (jammed) | evaluations/step mean (median) | wall/step [s] | "
-             "FIRE/this evaluations | FIRE/this wall | same minimum, jammed steps | Newton finished |",
+             "FIRE/this evaluations | FIRE/this wall | same minimum, jammed steps | own method finished |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for k, c in data.items():
         if not k.startswith("aqs"):
@@ -204,7 +208,7 @@ def table() -> str:
         for name, sm in c["summary"].items():
             jam = sm.get("steps_jammed", "")
             same = f"{sm['frac_same_p_jammed']:.0%}" if "frac_same_p_jammed" in sm else "(reference)"
-            fin = f"{sm['frac_newton_finished']:.0%}" if name.startswith("newton") else ""
+            fin = f"{sm['frac_newton_finished']:.0%}" if name.startswith(("newton", "plbfgs")) else ""
             lines.append(f"| {name} | {c['n']} | {c['p0']:g} | {sm['steps']} ({jam}) | {sm['evaluations_mean']:.0f} "
                          f"({sm['evaluations_median']:.0f}) | {sm['wall_mean']:.2f} | "
                          f"{sm['evaluation_ratio_fire_over_this']:.1f} | {sm['wall_ratio_fire_over_this']:.2f} | "
@@ -227,11 +231,13 @@ def main():
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--step", type=float, default=1e-4)
     ap.add_argument("--methods", nargs="*", default=["fire", "newton", "fire tol 1e-12"])
+    ap.add_argument("--tag", default="", help="suffix of the case's key in the JSON (keeps earlier cases)")
     a = ap.parse_args()
     if "fire" not in a.methods:
         a.methods = ["fire"] + a.methods
     if a.section == "aqs":
-        merge(f"aqs_n{a.n}_p{a.p0:g}", sec_aqs(a))
+        merge(f"aqs_n{a.n}_p{a.p0:g}" + (f"_step{a.step:g}" if a.step != 1e-4 else "") + (f"_{a.tag}" if a.tag else ""),
+              sec_aqs(a))
     elif a.section == "quench":
         merge(f"quench_n{a.n}_p{a.p0:g}", sec_quench(a))
     elif a.section == "table":

@@ -400,6 +400,16 @@ def test_cli_shear_cycle_decompress(tmp_path, capsys):
     lg = st.read_log("ad")
     assert lg["strain"][-1] == pytest.approx(2e-3) and len(lg["strain"]) < 21 and "fine_index" in lg
     assert st.run_attrs("ad")["params"]["controller"]["max_step"] == 5e-4
+    # --minimizer: stored with the run, the same curve as the paper's FIRE on this elastic stretch
+    args = ap.parse_args(["shear", "--input", f"{path}:start", "--max-strain", "5e-4", "--step", "1e-4",
+                          "--out", str(path), "--name", "pl", "--minimizer", "plbfgs", "--quiet"])
+    args.func(args)
+    assert "plbfgs_memory" in st.run_attrs("pl")["params"]["minimizer"]
+    assert np.allclose(st.read_log("pl")["stress"], log["stress"], rtol=0, atol=1e-9 * np.max(log["pressure"]))
+    args = ap.parse_args(["shear", "--input", f"{path}:start", "--max-strain", "5e-4", "--out", str(path),
+                          "--name", "x", "--minimizer", "plbfgs", "--min-style", "cg", "--quiet"])
+    with pytest.raises(SystemExit, match="conflict"):
+        args.func(args)
 
 
 def test_stored_run_refuses_another_kind(tmp_path):

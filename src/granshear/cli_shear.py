@@ -37,6 +37,14 @@ def _check_args(args, st, kind: str):
 
 
 def _fire(args) -> dict:
+    if getattr(args, "minimizer", None) is not None:
+        if args.min_style != "fire":
+            raise SystemExit(f"error: --minimizer {args.minimizer} and --min-style {args.min_style} conflict: "
+                             "give one of them")
+        kw = dict(minimizer=args.minimizer, tol=args.tol)
+        if args.dt is not None:
+            kw["dt"] = args.dt
+        return kw
     kw = dict(min_style=args.min_style, tol=args.tol)
     if args.dt is not None:
         kw["dt"] = args.dt
@@ -44,6 +52,7 @@ def _fire(args) -> dict:
 
 
 def _common(p: argparse.ArgumentParser, default_name: str):
+    from .minimizers import MINIMIZERS
     p.add_argument("--input", required=True,
                    help="start packing: STORE.h5:NAME, STORE.h5:RUN/LABEL (e.g. a quench's end state or a "
                         "shear snapshot), or a .xyz/.data file")
@@ -52,6 +61,9 @@ def _common(p: argparse.ArgumentParser, default_name: str):
     p.add_argument("--tol", type=float, default=1e-11, help="mean residual force per particle (paper: 1e-11)")
     p.add_argument("--min-style", choices=("fire", "cg"), default="fire",
                    help="fire (paper) or cg (CG with FIRE fallback; see benchmarks/bench_aqs.py)")
+    p.add_argument("--minimizer", choices=sorted(MINIMIZERS), default=None,
+                   help="minimiser (granshear.minimizers.MINIMIZERS; default: the paper's FIRE): "
+                        + "; ".join(f"{k}: {v}" for k, v in MINIMIZERS.items()).replace("%", "%%"))
     p.add_argument("--dt", type=float, default=None, help="FIRE time step (default 0.005 sqrt(1e3/k_v))")
     p.add_argument("--kv", type=float, default=1e3, help="contact stiffness k_v (default 1e3)")
     p.add_argument("--pair", choices=("types", "lepton"), default="types")

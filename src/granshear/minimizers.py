@@ -103,7 +103,9 @@ class PlbfgsParams(_HybridParams):
     plbfgs_memory: L-BFGS pairs kept; plbfgs_refresh: iterations between rebuilds of the
     preconditioner at the current state (0: never); plbfgs_maxiter: iterations before FIRE takes over from the
     start state; plbfgs_max_move: largest displacement of one particle per step (mean
-    diameters); plbfgs_skin: Verlet skin of the contact model. Defaults measured in
+    diameters); plbfgs_skin: Verlet skin of the contact model; plbfgs_fire_first: the paper's FIRE
+    runs this many iterations first, and its minimum is taken as it is where it converges within
+    them (0: L-BFGS from the start). Defaults measured in
     benchmarks/bench_minimisers.py (docs/minimisers.md). The result is accepted only when LAMMPS'
     own forces meet the paper's rule (mean residual force per particle < tol).
     """
@@ -115,11 +117,12 @@ class PlbfgsParams(_HybridParams):
     plbfgs_maxiter: int = 10_000
     plbfgs_max_move: float = 0.05
     plbfgs_skin: float = 0.1
+    plbfgs_fire_first: int = 0
 
     def validate(self):
         self._check("plbfgs minimiser", ("plbfgs_mu", "plbfgs_max_move", "plbfgs_skin"),
                     ("plbfgs_memory", "plbfgs_maxiter"), 1)
-        self._check("plbfgs minimiser", (), ("plbfgs_refresh",), 0)
+        self._check("plbfgs minimiser", (), ("plbfgs_refresh", "plbfgs_fire_first"), 0)
         g = self.plbfgs_grow
         if isinstance(g, bool) or not isinstance(g, (int, float)) or not math.isfinite(g) or not 0 <= g < self.plbfgs_skin:
             raise ValueError(f"plbfgs_grow must be a finite number in [0, plbfgs_skin = {self.plbfgs_skin:g}), got {g!r}")
@@ -418,12 +421,21 @@ def relax_plbfgs(session: LammpsSession, params: PlbfgsParams, halt_energy_per_p
     x0 = session.positions()
     notes: list = []
     ev = it = 0
+    x1 = x0
+    if p.plbfgs_fire_first > 0:
+        r1 = session.minimize(p.fire(maxiter=p.plbfgs_fire_first, restarts=0),
+                              halt_energy_per_particle=halt_energy_per_particle, raise_on_failure=False)
+        if r1.converged:   # the paper's FIRE, uninterrupted: exactly its minimum
+            r1.wall_time = time.perf_counter() - t0
+            return r1
+        ev, it, x1 = r1.evaluations, r1.iterations, session.positions()
+        notes.append(f"FIRE's first {r1.iterations} iterations reached mean force {r1.mean_force:.1e}")
     try:
         m = nw.ContactModel(session.diameters, cell, k_v=session.k_v, skin=p.plbfgs_skin)
-        out = run(m, x0, ftol=0.5 * p.tol, memory=p.plbfgs_memory, mu=p.plbfgs_mu, grow=p.plbfgs_grow,
+        out = run(m, x1, ftol=0.5 * p.tol, memory=p.plbfgs_memory, mu=p.plbfgs_mu, grow=p.plbfgs_grow,
                   max_iter=p.plbfgs_maxiter, max_move=p.plbfgs_max_move, halt_energy=halt_energy_per_particle,
                   refresh=p.plbfgs_refresh)
-        ev, it = out.evaluations + 1, out.iterations
+        ev, it = ev + out.evaluations + 1, it + out.iterations
         if out.converged:
             r = _certified(session, _recentred(out.x, x0, cell), p.tol, halt_energy_per_particle, it, ev, t0,
                            "plbfgs", f"after {out.iterations} preconditioned L-BFGS iterations ({out.reason})",
