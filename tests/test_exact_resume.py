@@ -61,6 +61,8 @@ elif mode == "flush":          # killed inside the k-th store transaction, befor
 st = Store(path)
 p = st.read_packing("start")
 kw = dict(flush_every=7, flush_seconds=float(sys.argv[5]), store=st, run="r")
+if os.environ.get("GS_MINIMIZER"):
+    kw["minimizer"] = os.environ["GS_MINIMIZER"]
 if which == "aqs":
     shear.aqs(p, 0.03, 1e-3, **kw)
 elif which == "cycle":
@@ -90,14 +92,15 @@ def _uninterrupted(which, p, sheared):
     return shear.decompress_to_jamming(sheared, schedule=_SCHED, flush_every=7).log
 
 
-def _run_killed(tmp_path, start, which, mode, k, seconds):
+def _run_killed(tmp_path, start, which, mode, k, seconds, minimizer=None):
     p, sheared = start
     path = tmp_path / f"{which}.h5"
     st = Store(path)
     st.write_packing("start", p)
     st.write_packing("sheared", sheared)
+    env = dict(os.environ, **({"GS_MINIMIZER": minimizer} if minimizer else {}))
     child = subprocess.run([sys.executable, "-c", _CHILD, mode, str(k), str(path), which, str(seconds)],
-                           capture_output=True, text=True, timeout=300)
+                           capture_output=True, text=True, timeout=300, env=env)
     assert child.returncode == -signal.SIGKILL, child.stderr[-2000:]
     a = st.run_attrs("r") if st.has_run("r") else None
     assert a is None or not a["complete"]
@@ -135,6 +138,20 @@ def test_killed_run_resumes_bit_for_bit(tmp_path, start, which, mode, k, seconds
         np.testing.assert_array_equal(stored[col], ref[col], err_msg=col)
     if which == "aqs":
         assert np.sum(np.diff(ref["stress"]) < 0) >= 1      # the compared curve crosses a plastic event
+
+
+def test_killed_plbfgs_run_resumes_bit_for_bit(tmp_path, start):
+    """minimizer="plbfgs" keeps its preconditioner between the steps of one LAMMPS instance; the
+    instance restarts at every checkpoint in the uninterrupted run too, so a resume is exact."""
+    p, _ = start
+    ref = shear.aqs(p, 0.03, 1e-3, flush_every=7, minimizer="plbfgs").log
+    st = _run_killed(tmp_path, start, "aqs", "step", 17, 1e-9, minimizer="plbfgs")
+    log = shear.aqs(p, 0.03, 1e-3, flush_every=7, flush_seconds=1e-9, store=st, run="r", minimizer="plbfgs").log
+    assert st.run_attrs("r")["complete"] and "plbfgs_memory" in st.run_attrs("r")["params"]["minimizer"]
+    for col in ref:
+        if col != "wall_time":
+            np.testing.assert_array_equal(log[col], ref[col], err_msg=col)
+    assert np.sum(np.diff(ref["stress"]) < 0) >= 1
 
 
 def test_a_resume_that_is_not_the_same_run_is_refused(tmp_path, start):

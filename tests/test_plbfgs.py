@@ -230,3 +230,22 @@ def test_aqs_through_the_switch_gives_the_fire_curve():
     assert b.params["minimizer"]["plbfgs_grow"] == 1e-3 and b.params["minimizer"]["plbfgs_memory"] == 100
     assert np.allclose(b.stress, a.stress, rtol=0, atol=1e-8 * float(np.max(a.pressure)))
     assert np.allclose(b.pressure, a.pressure, rtol=1e-8)
+
+
+def test_fire_first_keeps_fires_minimum_within_its_budget_and_hands_over_beyond_it():
+    s = _jammed(48, 3, 0.70, seed=5)
+    _strain(s, 1e-3)
+    x_aff = s.positions()
+    rf = relax(s, resolve_minimizer("fire"))
+    ref = s.packing()
+    s.set_positions(x_aff)
+    r = relax(s, resolve_minimizer("plbfgs", plbfgs_fire_first=10 * rf.iterations))
+    assert r.stop_reason != "plbfgs" and r.iterations < 10 * rf.iterations   # FIRE's run, uninterrupted
+    dx, same = _same_minimum(ref, s.packing())
+    assert dx < 1e-8 and same and "FIRE's first" not in r.message
+    s.set_positions(x_aff)
+    r = relax(s, resolve_minimizer("plbfgs", plbfgs_fire_first=max(rf.iterations // 10, 1)))
+    assert r.converged and r.stop_reason == "plbfgs" and "FIRE's first" in r.message
+    dx, same = _same_minimum(ref, s.packing())
+    assert dx < 1e-8 and same
+    s.close()

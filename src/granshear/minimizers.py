@@ -434,7 +434,10 @@ def relax_plbfgs(session: LammpsSession, params: PlbfgsParams, halt_energy_per_p
         m = nw.ContactModel(session.diameters, cell, k_v=session.k_v, skin=p.plbfgs_skin)
         out = run(m, x1, ftol=0.5 * p.tol, memory=p.plbfgs_memory, mu=p.plbfgs_mu, grow=p.plbfgs_grow,
                   max_iter=p.plbfgs_maxiter, max_move=p.plbfgs_max_move, halt_energy=halt_energy_per_particle,
-                  refresh=p.plbfgs_refresh)
+                  refresh=p.plbfgs_refresh, precond=getattr(session, "_plbfgs_precond", None))
+        # NOTE: the factorisation outlives the call (AQS steps in a row): measured at P0 = 10,
+        # N = 1000 a step needs ~30-60 iterations, and a fresh factorisation costs ~1000 FIRE iterations
+        session._plbfgs_precond = out.precond if out.precond and out.precond[0].shape[0] == x0.size else None
         ev, it = ev + out.evaluations + 1, it + out.iterations
         if out.converged:
             r = _certified(session, _recentred(out.x, x0, cell), p.tol, halt_energy_per_particle, it, ev, t0,

@@ -127,15 +127,18 @@ def _two_loop_second(S, Y, R, newest, count, z, al):
 
 def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu: float = 1e-3,
                     grow: float = 1e-3, max_iter: int = 10_000, max_move: float = 0.05,
-                    halt_energy: float = -1.0, refresh: int = 0) -> NewtonOutcome:
+                    halt_energy: float = -1.0, refresh: int = 0, precond=None) -> NewtonOutcome:
     """L-BFGS with H0 = P^{-1} (`preconditioner` at ``x0``) from ``x0`` until the mean residual
     force per particle of the model < ``ftol`` (or U/N < ``halt_energy`` if that is > 0: reason
     "halted_low_energy", converged=True). ``memory``: number of (s, y) pairs kept. Stops with
     converged=False after ``max_iter`` iterations or when no descent step is found even along
     the preconditioned gradient. ``refresh`` > 0: P is rebuilt at the current state every
     ``refresh`` iterations (the network of a long minimisation is no longer the start's), and
-    once more before giving up on a failed line search. Returns a `NewtonOutcome`
-    (factorizations = P's factorisations, lam_max = mu k_v)."""
+    once more before giving up on a failed line search. ``precond``: (factorisation, age in
+    iterations) of an earlier call's P (`NewtonOutcome.precond`: e.g. the last AQS step's), used
+    instead of a fresh one while its age stays below ``refresh`` (any positive-definite P gives the
+    same minimum; only the speed changes). Returns a `NewtonOutcome` (factorizations = fresh
+    factorisations of P, lam_max = mu k_v, precond = (factorisation, age) for the next call)."""
     if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 1:
         raise ValueError(f"memory must be an integer >= 1 (L-BFGS pairs kept), got {memory!r}")
     if not (math.isfinite(ftol) and ftol > 0):
@@ -151,7 +154,10 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu:
         return spla.splu(preconditioner(model, xx, mu, grow), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                          options=dict(SymmetricMode=True))
 
-    lu, nfac, last_fac = factor(x), 1, 0
+    if precond is not None and refresh and precond[1] < refresh:
+        lu, nfac, last_fac = precond[0], 0, -int(precond[1])
+    else:
+        lu, nfac, last_fac = factor(x), 1, 0
     U, F = model.energy_forces(x)
     m = int(memory)
     S, Y, R = np.zeros((m, x.size)), np.zeros((m, x.size)), np.zeros(m)
@@ -159,7 +165,9 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu:
     n_pos = model.n
 
     def done(conv, it, reason):
-        return NewtonOutcome(x, conv, it, model.evaluations - ev0, nfac, reason, _mean_force(F), mu * model.k_v)
+        o = NewtonOutcome(x, conv, it, model.evaluations - ev0, nfac, reason, _mean_force(F), mu * model.k_v)
+        o.precond = (lu, it - last_fac)
+        return o
 
     for it in range(max_iter):
         if not math.isfinite(U):
