@@ -105,7 +105,10 @@ class PlbfgsParams(_HybridParams):
     start state; plbfgs_max_move: largest displacement of one particle per step (mean
     diameters); plbfgs_skin: Verlet skin of the contact model; plbfgs_fire_first: the paper's FIRE
     runs this many iterations first, and its minimum is taken as it is where it converges within
-    them (0: L-BFGS from the start). Defaults measured in
+    them (0: L-BFGS from the start). NOTE: FIRE to a mean force of 1e-5 or 1e-6 first, then L-BFGS,
+    does NOT keep FIRE's basin at plastic events near jamming (measured N = 1000, P0 = 1e-2: the
+    state at 1e-6 still slides ~1e-2 D to its minimum, and where it ends depends on the
+    dynamics), so there is no such switch. Defaults measured in
     benchmarks/bench_minimisers.py (docs/minimisers.md). The result is accepted only when LAMMPS'
     own forces meet the paper's rule (mean residual force per particle < tol).
     """
@@ -425,7 +428,8 @@ def relax_plbfgs(session: LammpsSession, params: PlbfgsParams, halt_energy_per_p
     if p.plbfgs_fire_first > 0:
         r1 = session.minimize(p.fire(maxiter=p.plbfgs_fire_first, restarts=0),
                               halt_energy_per_particle=halt_energy_per_particle, raise_on_failure=False)
-        if r1.converged:   # the paper's FIRE, uninterrupted: exactly its minimum
+        if r1.status == "halted_low_energy" or (r1.converged and r1.mean_force < p.tol):
+            # the paper's FIRE, uninterrupted: exactly its minimum (or its early stop)
             r1.wall_time = time.perf_counter() - t0
             return r1
         ev, it, x1 = r1.evaluations, r1.iterations, session.positions()
