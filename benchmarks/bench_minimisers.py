@@ -199,9 +199,9 @@ def table() -> str:
     """Markdown table of every stored AQS case: method, N, P0, evaluations/step, wall/step,
     same minimum (jammed steps), how often Newton finished."""
     data = json.loads(OUT.read_text())
-    lines = ["| method | N | P0 | steps (jammed) | evaluations/step mean (median) | wall/step [s] | "
+    lines = ["| method | N | P0 | δε | steps (jammed) | evaluations/step mean (median) | wall/step [s] | "
              "FIRE/this evaluations | FIRE/this wall | same minimum, jammed steps | own method finished |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, c in data.items():
         if not k.startswith("aqs"):
             continue
@@ -209,14 +209,14 @@ def table() -> str:
             jam = sm.get("steps_jammed", "")
             same = f"{sm['frac_same_p_jammed']:.0%}" if "frac_same_p_jammed" in sm else "(reference)"
             fin = f"{sm['frac_newton_finished']:.0%}" if name.startswith(("newton", "plbfgs")) else ""
-            lines.append(f"| {name} | {c['n']} | {c['p0']:g} | {sm['steps']} ({jam}) | {sm['evaluations_mean']:.0f} "
+            lines.append(f"| {name} | {c['n']} | {c['p0']:g} | {c.get('step', 1e-4):g} | {sm['steps']} ({jam}) | {sm['evaluations_mean']:.0f} "
                          f"({sm['evaluations_median']:.0f}) | {sm['wall_mean']:.2f} | "
                          f"{sm['evaluation_ratio_fire_over_this']:.1f} | {sm['wall_ratio_fire_over_this']:.2f} | "
                          f"{same} | {fin} |")
     for k, c in data.items():
         if k.startswith("quench"):
             for name, r in c["results"].items():
-                lines.append(f"| quench: {name} | {c['n']} | {c['p0']:g} | {r['n_minimizations']} minimisations | "
+                lines.append(f"| quench: {name} | {c['n']} | {c['p0']:g} | | {r['n_minimizations']} minimisations | "
                              f"{r['iterations']} iterations in all | {r['wall']:.0f} (total) | | | "
                              f"phi_j {r['phi_j']:.6f}, P {r['pressure']:.4g} | |")
     return "\n".join(lines)
@@ -239,7 +239,7 @@ def main():
         merge(f"aqs_n{a.n}_p{a.p0:g}" + (f"_step{a.step:g}" if a.step != 1e-4 else "") + (f"_{a.tag}" if a.tag else ""),
               sec_aqs(a))
     elif a.section == "quench":
-        merge(f"quench_n{a.n}_p{a.p0:g}", sec_quench(a))
+        merge(f"quench_n{a.n}_p{a.p0:g}" + (f"_{a.tag}" if a.tag else ""), sec_quench(a))
     elif a.section == "table":
         print(table())
         return
