@@ -490,3 +490,24 @@ def test_scene_commands_print_store_errors_without_a_traceback(capsys):
 
     with pytest.raises(ZeroDivisionError):
         run_scene(bug)
+
+
+def test_pipeline_aqs_minimizer_is_recorded_only_when_set_and_checked(tmp_path):
+    from granshear.pipeline import sample_task
+
+    a = tmp_path / "fire.h5"
+    sample_task(SAMPLE, a)
+    assert "aqs_minimizer" not in Store(a).run_attrs("sample")["params"]        # older runs resume unchanged
+    assert "plbfgs_memory" not in Store(a).run_attrs("shear")["params"]["minimizer"]
+    b = tmp_path / "pl.h5"
+    rb = sample_task(dict(SAMPLE, aqs_minimizer="plbfgs"), b)
+    sb = Store(b)
+    assert sb.run_attrs("sample")["params"]["aqs_minimizer"] == "plbfgs"
+    assert "plbfgs_memory" in sb.run_attrs("shear")["params"]["minimizer"]
+    assert "plbfgs_memory" not in sb.run_attrs("quench")["params"]["fire"]     # the quench stays FIRE
+    assert rb["phi_j"] == sample_task(SAMPLE, a)["phi_j"]                        # same start, same quench
+    with pytest.raises(ValueError, match=r"differ: \['aqs_minimizer'\]"):        # another minimiser: refused
+        sample_task(SAMPLE, b)
+    with pytest.raises(ValueError, match="aqs_minimizer must be"):
+        sample_task(dict(SAMPLE, aqs_minimizer="bfgs"), tmp_path / "bad.h5")
+    assert not (tmp_path / "bad.h5").exists()

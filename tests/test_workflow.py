@@ -267,7 +267,14 @@ def test_per_item_parameters_take_one_number_or_one_per_item():
     assert fig3.main(["--preset", "local", "--set", "sweeps=[1000, 2000, 3000, 4000]", "--estimate-only"]) == 0
     steps = {t["p0"]: t["step"] for t in fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1))}
     assert steps == {1e-2: 5e-4, 10.0: 2e-3}
+    # the AQS minimiser per P0: recorded on a task only when set (older runs' tasks are unchanged)
+    assert all("aqs_minimizer" not in t for t in fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1)))
+    mins = {t["p0"]: t["aqs_minimizer"] for t in
+            fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1, aqs_minimizer=["plbfgs", "fire"]))}
+    assert mins == {1e-2: "plbfgs", 10.0: "fire"}
+    assert fig3.main(["--preset", "central", "--set", 'aqs_minimizer=["plbfgs", "fire"]', "--estimate-only"]) == 0
     for bad, match in (("step=[1e-3]", "one value per p0"), ("step=true", "step"),
+                       ("aqs_minimizer=bfgs", "aqs_minimizer"), ("aqs_minimizer=[\"plbfgs\"]", "one value per p0"),
                        ("sweeps=[1, 2.5, 3, 4]", "sweeps"), ("sweeps=[1, 2]", "one value per phi_g")):
         with pytest.raises(SystemExit, match=match):
             fig3.main(["--preset", "local" if "sweeps" in bad else "central", "--set", bad, "--estimate-only"])

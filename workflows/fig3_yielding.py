@@ -38,11 +38,11 @@ import numpy as np
 PRESETS = {
     "small": dict(n=64, d=3, phi_g=[0.55, 0.60, 0.62], p0=[1e-2, 10.0], samples=2, sweeps=2000, max_strain=0.3,
                   step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-3, dphi_min=1e-5, dphi_p=1e-4,
-                  tol=1e-11, max_step=0.0),
+                  tol=1e-11, max_step=0.0, aqs_minimizer=None),
     # demo: swap_window = 0.2 (restricted swaps, same equilibrium, ~2x faster relaxation; docs/swapmc.md)
     "demo": dict(n=256, d=3, phi_g=[0.58, 0.61, 0.63], p0=[1e-2, 10.0], samples=3, sweeps=300000, swap_window=0.2,
                  max_strain=0.2, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
-                 dphi_p=1e-4, tol=1e-11, max_step=0.0),
+                 dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None),
     # local: N = 1000 (the 'central' preset) costs far more than 2 hours, so the 2-hour preset uses
     # N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one N = 500 sample at
     # P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS). The fidelity atlas finds d_eps =
@@ -50,7 +50,7 @@ PRESETS = {
     # peak strain at both P0, but near jamming the paper's peak fit then fails (raw maximum)
     "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000,
                   swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
-                  dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0),
+                  dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session
     # on 2 cores and resumable. Swap MC: min_tau = 3, i.e. every preparation runs in chunks until
     # it covers >= 3 tau_alpha measured from its own F_s AND its Z is stationary over the last two
@@ -65,10 +65,10 @@ PRESETS = {
     "central": dict(n=1000, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8,
                     sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
                     step=[5e-4, 2e-3], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
-                    dphi_p=1e-4, tol=1e-11, max_step=0.0),
+                    dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
                   sweeps=100000, max_strain=0.5, step=1e-4, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
-                  dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0),
+                  dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0, aqs_minimizer=None),
 }
 
 
@@ -120,6 +120,10 @@ def tasks_for(p: dict) -> list:
 
     sweeps = sweeps_per_phi_g(p)
     steps = per_item(p, "step", "p0")  # (one step, or one per P0: the atlas certifies different ones)
+    # aqs_minimizer: None = the paper's FIRE, or a name of MINIMIZERS, one for all P0 or one per P0
+    # (e.g. ["plbfgs", null]: docs/minimisers.md finds it 2.7-3.8x faster near jamming at N = 1000,
+    # slower at P0 = 10); recorded on a sample only when set
+    mins = per_item(dict(p, aqs_minimizer=p.get("aqs_minimizer")), "aqs_minimizer", "p0")
     adaptive = {} if not p.get("max_step") else dict(max_step=p["max_step"])
     if adaptive and not all(st <= p["max_step"] <= p["max_strain"] for st in steps.values()):
         raise SystemExit(f"error: max_step ({p['max_step']:g}) must lie between step ({p['step']}) and "
@@ -138,7 +142,7 @@ def tasks_for(p: dict) -> list:
                                        sweeps=sweeps[pg], swap_window=p.get("swap_window"), p0=p0,
                                        max_strain=p["max_strain"], step=steps[p0], seed=s, tol=p["tol"],
                                        dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive,
-                                       **chain))
+                                       **chain, **({"aqs_minimizer": mins[p0]} if mins[p0] else {})))
         tasks += sorted(seed_tasks, key=shared_sample_seconds)
     return tasks
 

@@ -21,7 +21,7 @@ __all__ = ["sample_task", "prepare_task", "SAMPLE_DEFAULTS", "PREP_KEYS"]
 SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
-    max_step=None, min_tau=None, max_sweeps=None,
+    max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None,
 )
 # NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
 # `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
@@ -31,7 +31,11 @@ SAMPLE_DEFAULTS = dict(
 # covers that many tau_alpha measured from F_s *and* Z is stationary over the last two chunks,
 # `granshear.swapmc.equilibrate_until`, the first chunk ``sweeps`` long, all at most
 # ``max_sweeps``, default MAX_SWEEPS_FACTOR * sweeps) is optional in the same way.
-_OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps")
+# aqs_minimizer (None = the default, the paper's FIRE; a name of granshear.minimizers.MINIMIZERS,
+# e.g. "plbfgs") is the AQS shear's minimiser only -- the quench stays FIRE (measured with
+# plbfgs at N = 256: 19x fewer iterations, 1.6x the wall time, docs/minimisers.md) -- and is
+# optional in the same way.
+_OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer")
 #: the stationarity check of a min_tau preparation: Z of the last two chunks within this many
 #: combined error bars (recorded with the chain)
 STATIONARY_SIGMA = 3.0
@@ -201,6 +205,11 @@ def sample_task(task: dict, path) -> dict:
     if unknown:
         raise ValueError(f"unknown sample parameter(s) {sorted(unknown)}; known: {sorted(t)}")
     t.update({k: v for k, v in task.items() if k != "key"})
+    if t["aqs_minimizer"] is not None:
+        from .minimizers import MINIMIZERS
+        if t["aqs_minimizer"] not in MINIMIZERS:
+            raise ValueError(f"aqs_minimizer must be None (the paper's FIRE) or one of {sorted(MINIMIZERS)}, "
+                             f"got {t['aqs_minimizer']!r}")
     st = Store(path)
     # NOTE: every reused stage is compared with the request (keys listed on a mismatch): the
     # sample's own record first, then each stage (stores killed before the record was written)
@@ -246,6 +255,8 @@ def sample_task(task: dict, path) -> dict:
 
     # -- AQS shear (resumes by itself from the store)
     adaptive = {} if t["max_step"] is None else dict(max_step=float(t["max_step"]))
+    if t["aqs_minimizer"] is not None:
+        adaptive["minimizer"] = t["aqs_minimizer"]
     sh = aqs(p0_pack, t["max_strain"], t["step"], k_v=t["k_v"], tol=t["tol"], store=st, run="shear", resume=True,
              snapshot_strains=tuple(t["snapshot_strains"]), **adaptive)
     summary.update(stress_max=float(np.max(sh.stress)), n_steps=int(sh.n_steps))

@@ -85,6 +85,12 @@ def _num(lo=None, hi=None, lo_open=True, hi_open=True, integer=False, choices=No
 
 
 _POS, _FRAC, _COUNT = _num(0), _num(0, 1), _num(1, lo_open=False, integer=True)
+
+
+def _minimizer_names():
+    from .minimizers import MINIMIZERS
+
+    return set(MINIMIZERS)
 #: allowed values of the scenes' parameters by name (a list value: each element)
 RULES = dict(
     n=_num(2, lo_open=False, integer=True), d=_num(choices=(2, 3), integer=True), samples=_COUNT, sweeps=_COUNT,
@@ -94,12 +100,13 @@ RULES = dict(
     eps_min=_POS, tol=_POS, dphi0=_POS, dphi_min=_POS, dphi_p=_POS, e_jam=_POS, dec_steps=_POS, swap_window=_POS,
     poisson=_POS, eps_r=_POS, strains=_num(0, lo_open=False), max_step=_num(0, lo_open=False),
     min_tau=_num(0, lo_open=False),
+    aqs_minimizer=(lambda v: v is None or v in _minimizer_names(), "None or a name of granshear.minimizers.MINIMIZERS"),
 )
 
 
-#: parameters that take one number or one value per item (`per_item`): swap-MC sweeps per
-#: phi_g, the AQS step per P0
-PER_ITEM_KEYS = ("sweeps", "step")
+#: parameters that take one value or one value per item (`per_item`): swap-MC sweeps per
+#: phi_g, the AQS step and the AQS minimiser per P0
+PER_ITEM_KEYS = ("sweeps", "step", "aqs_minimizer")
 
 
 def _checked(new: dict, known: dict, where: str) -> dict:
