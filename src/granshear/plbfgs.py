@@ -11,8 +11,9 @@ network's Gauss-Newton stiffness, which is known before the minimisation starts:
 (n = unit vector of the pair, blocks assembled as the Hessian, `granshear.newton.ContactModel`),
 i.e. the Gauss-Newton Hessian of the pairs that touch *or nearly touch* (gap < grow D) at the
 start, plus a shift that makes it positive definite (translations, rattlers, opened contacts).
-P is factorised once per minimisation (SuperLU) and used as the initial inverse Hessian H0 =
-P^{-1} of L-BFGS (Nocedal & Wright, Alg. 7.4, memory ``memory``). Including the nearly
+P is factorised (SuperLU, symmetric mode), rebuilt at the current state every ``refresh``
+iterations, and used as the initial inverse Hessian H0 = P^{-1} of L-BFGS (Nocedal & Wright,
+Alg. 7.4, memory ``memory``); a factorisation may be handed on to the next call (``precond``). Including the nearly
 touching pairs is what makes it work: an AQS step of 1e-4 opens and closes contacts whose gaps
 are ~1e-4 D, and a preconditioner of the touching pairs only (grow = 0) stalls (measured,
 N = 256, P0 = 1e-2: no convergence in 5000 iterations), while grow = 1e-3 converges in ~300-1000
