@@ -187,17 +187,17 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu:
         z = lu.solve(q)
         _two_loop_second(S, Y, R, newest, count, z, al)
         p = -z.reshape(x.shape)
-        ls = gradient_line_search(model, x, p, U, F, max_move) if count else None
-        if ls is None:   # first step, lost descent or no step: restart along -P^{-1} g
+        ls = gradient_line_search(model, x, p, U, F, max_move)   # (p = -P^{-1} g while count == 0)
+        if ls is None and count:   # lost descent or no step: restart along -P^{-1} g
             newest, count = -1, 0
             p = -lu.solve(g).reshape(x.shape)
             ls = gradient_line_search(model, x, p, U, F, max_move)
-            if ls is None and refresh and last_fac != it:
-                lu, nfac, last_fac = factor(x), nfac + 1, it
-                p = -lu.solve(g).reshape(x.shape)
-                ls = gradient_line_search(model, x, p, U, F, max_move)
-            if ls is None:
-                return done(False, it, "no descent step along the preconditioned gradient")
+        if ls is None and refresh and last_fac != it:   # and once more with a fresh P
+            lu, nfac, last_fac = factor(x), nfac + 1, it
+            p = -lu.solve(g).reshape(x.shape)
+            ls = gradient_line_search(model, x, p, U, F, max_move)
+        if ls is None:
+            return done(False, it, "no descent step along the preconditioned gradient")
         t, U1, F1 = ls
         s = (t * p).ravel()
         y = (F - F1).ravel()
