@@ -249,3 +249,29 @@ def test_fire_first_keeps_fires_minimum_within_its_budget_and_hands_over_beyond_
     dx, same = _same_minimum(ref, s.packing())
     assert dx < 1e-8 and same
     s.close()
+
+
+def test_quench_cycle_and_decompression_through_the_switch():
+    """minimizer="plbfgs" everywhere the switch goes: the quench reaches jamming and P0, a
+    cyclic path gives FIRE's curve on an elastic stretch, and decompression finds the same
+    jamming point within its resolution. NOTE: not the same phi_j as FIRE's quench: from a random
+    start the minimiser's dynamics choose the jammed state; measured here (N = 32 2D, N = 64 3D,
+    3 seeds each) per-sample phi_j differs by up to 0.024, in both directions."""
+    from granshear import shear
+    from granshear.quench import quench
+
+    p = random_packing(32, 2, 0.80, seed=0)
+    kw = dict(dphi0=1e-3, dphi_min=1e-5, p_rtol=None)
+    a = quench(p, 1e-2, **kw)
+    b = quench(p, 1e-2, minimizer="plbfgs", **kw)
+    assert b.converged and "plbfgs_memory" in b.params["fire"]
+    assert set(b.log["status"]) <= {"converged", "halted_low_energy"}
+    # a jammed state at phi_j: at least isostatic, z' >= 2d - 2(d - 1)/N' (N' >= 20 non-rattlers here)
+    assert 0.80 <= b.phi_j <= 0.86 and b.pressure >= 1e-2 and b.z_nonrattler_jammed >= 4.0 - 2.0 / 20
+    q = a.packing
+    ca = shear.cycle(q, 2e-4, 1e-4, cycles=1)
+    cb = shear.cycle(q, 2e-4, 1e-4, cycles=1, minimizer="plbfgs")
+    assert np.allclose(cb.stress, ca.stress, rtol=0, atol=1e-8 * float(np.max(ca.pressure)))
+    da = shear.decompress_to_jamming(q, schedule=lambda P: -1e-3 if P > 1e-3 else -1e-4)
+    db = shear.decompress_to_jamming(q, schedule=lambda P: -1e-3 if P > 1e-3 else -1e-4, minimizer="plbfgs")
+    assert db.phi_j == pytest.approx(da.phi_j, abs=2e-4)
