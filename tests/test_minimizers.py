@@ -131,11 +131,10 @@ def test_packing_with_rattlers_reaches_the_same_minimum_and_rattlers_carry_no_fo
     s.close()
 
 
-def test_before_a_plastic_event_newton_returns_a_minimum():
-    """Shear a small 2D packing with FIRE until the stress drops; from the state before the drop
-    the newton hybrid must return a state that LAMMPS certifies and whose non-rattler Hessian
-    is positive semi-definite (a minimum, not a saddle)."""
-    s = _jammed(40, 2, 0.86, seed=4)
+def _one_step_before_a_plastic_event(seed=4):
+    """A small 2D session sheared with FIRE in steps of 1e-3 until the stress drops, then put
+    back to the last state before the drop and given the affine step into it (unminimised)."""
+    s = _jammed(40, 2, 0.86, seed=seed)
     pf = resolve_minimizer("fire")
     sig = s.shear_stress()
     before = None
@@ -153,15 +152,29 @@ def test_before_a_plastic_event_newton_returns_a_minimum():
     s.command(f"change_box all xy final {float(before[1][0])!r} remap units box")
     s.set_positions(before[0])
     _strain(s, 1e-3)
-    r = relax(s, resolve_minimizer("newton", newton_switch=1e-4))
-    assert r.converged and s.mean_force() < 1e-11
+    return s
+
+
+def _assert_minimum_not_saddle(s):
+    """LAMMPS certifies the state and its non-rattler Hessian is positive semi-definite."""
+    assert s.mean_force() < 1e-11
     p = s.packing()
     m = nw.ContactModel(p.diameters, p.cell)
     _, _, c = m.evaluate(p.positions)
-    keep = np.flatnonzero(~rattlers(c, 2))
-    dof = (keep[:, None] * 2 + np.arange(2)).ravel()
+    keep = np.flatnonzero(~rattlers(c, p.d))
+    dof = (keep[:, None] * p.d + np.arange(p.d)).ravel()
     w = np.linalg.eigvalsh(m.hessian(c).toarray()[np.ix_(dof, dof)])
     assert w.min() > -1e-8 * w.max()
+
+
+def test_before_a_plastic_event_newton_returns_a_minimum():
+    """Shear a small 2D packing with FIRE until the stress drops; from the state before the drop
+    the newton hybrid must return a state that LAMMPS certifies and whose non-rattler Hessian
+    is positive semi-definite (a minimum, not a saddle)."""
+    s = _one_step_before_a_plastic_event()
+    r = relax(s, resolve_minimizer("newton", newton_switch=1e-4))
+    assert r.converged
+    _assert_minimum_not_saddle(s)
     s.close()
 
 

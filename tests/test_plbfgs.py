@@ -14,7 +14,8 @@ from granshear.contacts import find_contacts, rattlers
 from granshear.lammps_runtime import FireParams, LammpsSession
 from granshear.minimizers import MINIMIZERS, PlbfgsParams, relax, relax_plbfgs, resolve_minimizer
 from granshear.packing import random_packing
-from test_minimizers import _cell, _jammed, _same_minimum, _strain
+from test_minimizers import (_assert_minimum_not_saddle, _cell, _jammed, _one_step_before_a_plastic_event,
+                             _same_minimum, _strain)
 
 
 # ---------------------------------------------------------------------- the switch
@@ -126,31 +127,10 @@ def test_packing_with_rattlers_reaches_the_same_minimum():
 def test_before_a_plastic_event_plbfgs_returns_a_minimum_not_a_saddle():
     """From the last state before a stress drop (found with FIRE), one more step: plbfgs must
     return a state that LAMMPS certifies and whose non-rattler Hessian is positive semi-definite."""
-    s = _jammed(40, 2, 0.86, seed=4)
-    pf = resolve_minimizer("fire")
-    sig, before = s.shear_stress(), None
-    for _ in range(300):
-        x_prev, (_, t_prev) = s.positions(), s.box()
-        _strain(s, 1e-3)
-        relax(s, pf)
-        new = s.shear_stress()
-        if new < sig - 1e-3 * abs(s.pressure()):
-            before = (x_prev, t_prev)
-            break
-        sig = new
-    assert before is not None, "no plastic event found"
-    s.command(f"change_box all xy final {float(before[1][0])!r} remap units box")
-    s.set_positions(before[0])
-    _strain(s, 1e-3)
+    s = _one_step_before_a_plastic_event()
     r = relax(s, resolve_minimizer("plbfgs"))
-    assert r.converged and s.mean_force() < 1e-11
-    p = s.packing()
-    m = nw.ContactModel(p.diameters, p.cell)
-    _, _, c = m.evaluate(p.positions)
-    keep = np.flatnonzero(~rattlers(c, 2))
-    dof = (keep[:, None] * 2 + np.arange(2)).ravel()
-    w = np.linalg.eigvalsh(m.hessian(c).toarray()[np.ix_(dof, dof)])
-    assert w.min() > -1e-8 * w.max()
+    assert r.converged
+    _assert_minimum_not_saddle(s)
     s.close()
 
 
