@@ -41,6 +41,25 @@ def _same_minimum(pa, pb, tol_x=1e-8):
     return float(np.abs(dx[nr]).max()), net(ca, ra) == net(cb, rb)
 
 
+def _assert_same_minimum_as_fire(s, pf, other, step):
+    """Minimise the session's (affinely strained) state with FIRE and, from the same start, with
+    ``other``: LAMMPS certifies the other's state, and it is FIRE's minimum (non-rattler positions
+    to 1e-8, the network, sigma on the scale of P to 1e-9, P to 1e-9). Returns (FIRE's result,
+    the other's result, FIRE's packing); the session is left at the other's minimum."""
+    x_aff = s.positions()
+    rf = relax(s, pf)
+    a, oa = s.packing(), s.observables()
+    s.set_positions(x_aff)
+    ro = relax(s, other)
+    b, ob = s.packing(), s.observables()
+    assert ro.converged and ob["mean_force"] < 1e-11   # LAMMPS' own certificate
+    dx, same_net = _same_minimum(a, b)
+    assert dx < 1e-8 and same_net, (step, dx, ro.message)
+    assert ob["shear_stress"] == pytest.approx(oa["shear_stress"], abs=1e-9 * oa["pressure"])
+    assert ob["pressure"] == pytest.approx(oa["pressure"], rel=1e-9)
+    return rf, ro, a
+
+
 # ---------------------------------------------------------------------- the switch
 def test_default_is_the_papers_fire_and_old_stored_params_resolve_exactly():
     assert resolve_minimizer(None) == FireParams() and type(resolve_minimizer(None)) is FireParams
@@ -98,17 +117,7 @@ def test_newton_and_fire_reach_the_same_minima_over_aqs_steps(d, phi):
     n_newton = 0
     for step in range(4):
         _strain(s, 1e-3)
-        x_aff = s.positions()
-        rf = relax(s, pf)
-        a, oa = s.packing(), s.observables()
-        s.set_positions(x_aff)
-        rn = relax(s, pn)
-        b, ob = s.packing(), s.observables()
-        assert rn.converged and ob["mean_force"] < 1e-11   # LAMMPS' own certificate
-        dx, same_net = _same_minimum(a, b)
-        assert dx < 1e-8 and same_net, (step, dx, rn.message)
-        assert ob["shear_stress"] == pytest.approx(oa["shear_stress"], abs=1e-9 * oa["pressure"])
-        assert ob["pressure"] == pytest.approx(oa["pressure"], rel=1e-9)
+        rf, rn, _ = _assert_same_minimum_as_fire(s, pf, pn, step)
         n_newton += rn.stop_reason == "newton"
         assert rn.evaluations > 0 and rf.evaluations > 0
     assert n_newton >= 2                                   # the Newton path did the work

@@ -14,8 +14,8 @@ from granshear.contacts import find_contacts, rattlers
 from granshear.lammps_runtime import FireParams, LammpsSession
 from granshear.minimizers import MINIMIZERS, PlbfgsParams, relax, relax_plbfgs, resolve_minimizer
 from granshear.packing import random_packing
-from test_minimizers import (_assert_minimum_not_saddle, _cell, _jammed, _one_step_before_a_plastic_event,
-                             _same_minimum, _strain)
+from test_minimizers import (_assert_minimum_not_saddle, _assert_same_minimum_as_fire, _cell, _jammed,
+                             _one_step_before_a_plastic_event, _same_minimum, _strain)
 
 
 # ---------------------------------------------------------------------- the switch
@@ -92,17 +92,7 @@ def test_plbfgs_and_fire_reach_the_same_minima_over_aqs_steps(d, phi):
     n_own = 0
     for step in range(4):
         _strain(s, 1e-3)
-        x_aff = s.positions()
-        rf = relax(s, pf)
-        a, oa = s.packing(), s.observables()
-        s.set_positions(x_aff)
-        rp = relax(s, pp)
-        b, ob = s.packing(), s.observables()
-        assert rp.converged and ob["mean_force"] < 1e-11          # LAMMPS' own certificate
-        dx, same_net = _same_minimum(a, b)
-        assert dx < 1e-8 and same_net, (step, dx, rp.message)
-        assert ob["shear_stress"] == pytest.approx(oa["shear_stress"], abs=1e-9 * oa["pressure"])
-        assert ob["pressure"] == pytest.approx(oa["pressure"], rel=1e-9)
+        rf, rp, a = _assert_same_minimum_as_fire(s, pf, pp, step)
         n_own += rp.stop_reason == "plbfgs"
         assert rp.evaluations < rf.evaluations                      # the point of it
         s.set_positions(a.positions)                                # the chain follows FIRE
