@@ -144,17 +144,20 @@ class FireParams:
     maxiter: int = 1_000_000
     restarts: int = 2
 
+    def _num(self, name, ok, rng):
+        """Field ``name`` must be a finite number with ``ok(v)`` (``rng`` says which, in the error)."""
+        v = getattr(self, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
+            raise ValueError(f"{name} must be a finite number {rng}, got {v!r}")
+
+    def _integer(self, name, lo):
+        """Field ``name`` must be an integer >= ``lo``."""
+        v = getattr(self, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+
     def validate(self):
-        def num(name, ok, rng):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
-                raise ValueError(f"{name} must be a finite number {rng}, got {v!r}")
-
-        def integer(name, lo):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-
+        num, integer = self._num, self._integer
         num("tol", lambda v: v > 0, "> 0 (mean residual force per particle)")
         if self.dt is not None:
             num("dt", lambda v: v > 0, "> 0 (FIRE time step)")

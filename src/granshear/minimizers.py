@@ -10,7 +10,6 @@ method that fails raises `NotConvergedError` (nothing unconverged is accepted si
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, fields
 from typing import Optional
@@ -50,13 +49,9 @@ class _HybridParams(FireParams):
         if self.min_style != "fire":
             raise ValueError(f"min_style of the {what}'s FIRE phases must be 'fire', got {self.min_style!r}")
         for name in positive:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            self._num(name, lambda v: v > 0, "> 0")
         for name in counts:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < count_min:
-                raise ValueError(f"{name} must be an integer >= {count_min}, got {v!r}")
+            self._integer(name, count_min)
         return self
 
 
@@ -126,9 +121,7 @@ class PlbfgsParams(_HybridParams):
         self._check("plbfgs minimiser", ("plbfgs_mu", "plbfgs_max_move", "plbfgs_skin"),
                     ("plbfgs_memory", "plbfgs_maxiter"), 1)
         self._check("plbfgs minimiser", (), ("plbfgs_refresh", "plbfgs_fire_first"), 0)
-        g = self.plbfgs_grow
-        if isinstance(g, bool) or not isinstance(g, (int, float)) or not math.isfinite(g) or not 0 <= g < self.plbfgs_skin:
-            raise ValueError(f"plbfgs_grow must be a finite number in [0, plbfgs_skin = {self.plbfgs_skin:g}), got {g!r}")
+        self._num("plbfgs_grow", lambda v: 0 <= v < self.plbfgs_skin, f"in [0, plbfgs_skin = {self.plbfgs_skin:g})")
         return self
 
 
