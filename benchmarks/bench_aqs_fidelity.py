@@ -95,6 +95,11 @@ def active_variants(verbose=True):
 def aqs_kwargs(v: dict) -> dict:
     """Keyword arguments of `granshear.shear.aqs` for variant ``v`` (besides packing, max_strain)."""
     kw = dict(step=v["step"], minimizer=v["minimizer"], tol=v["tol"])
+    if v["minimizer"] == "plbfgs":
+        # NOTE: the group "plbfgs" was run with SuperLU, the only factorisation then; its stored
+        # runs resume (and compare) with it, not with today's default (CHOLMOD: the same minima,
+        # another path at plastic events; benchmarks/bench_plbfgs_solvers.py)
+        kw["plbfgs_solver"] = v.get("plbfgs_solver", "superlu")
     if v["controller"] == "adaptive":
         kw["max_step"] = v["max_step"]
     if v.get("halt"):

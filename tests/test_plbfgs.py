@@ -84,6 +84,70 @@ def test_line_search_works_below_the_energy_precision():
     s.close()
 
 
+@pytest.mark.parametrize("d,phi", [(2, 0.88), (3, 0.70)])
+def test_both_factorisations_solve_with_p_and_reach_the_same_minimum(d, phi):
+    """CHOLMOD (the default) and SuperLU solve P z = b alike, and L-BFGS reaches the same
+    minimum with either from the same strained start (they change rounding, not the basin
+    here: no plastic event in this step)."""
+    s = _jammed(64, d, phi, seed=2)
+    _strain(s, 1e-3)
+    x = s.positions()
+    m = nw.ContactModel(s.diameters, _cell(s))
+    P = pl.preconditioner(m, x, mu=1e-3, grow=1e-3)
+    b = np.random.default_rng(0).normal(size=P.shape[0])
+    zs = {k: pl.factorize(P, k).solve(b) for k in pl.SOLVERS}
+    exact = spla.spsolve(P, b)
+    for k, z in zs.items():
+        assert np.abs(z - exact).max() < 1e-10 * np.abs(exact).max(), k
+    outs = {k: pl.plbfgs_minimize(nw.ContactModel(s.diameters, _cell(s)), x, ftol=5e-12, solver=k) for k in pl.SOLVERS}
+    assert all(o.converged for o in outs.values()), {k: o.reason for k, o in outs.items()}
+    a, c = outs["cholmod"], outs["superlu"]
+    _, _, ca = m.evaluate(a.x)
+    nr = ~rattlers(ca, d)
+    dx = (a.x - c.x)[nr]
+    assert np.abs(dx - dx.mean(0)).max() < 1e-8
+    with pytest.raises(ValueError, match="solver must be one of"):
+        pl.plbfgs_minimize(m, x, ftol=5e-12, solver="umfpack")
+    with pytest.raises(ValueError, match="plbfgs_solver must be one of"):
+        resolve_minimizer("plbfgs", plbfgs_solver="umfpack")
+    # a factorisation handed on from a call with the other solver is not reused
+    o = pl.plbfgs_minimize(m, x, ftol=5e-12, solver="superlu", refresh=200, precond=a.precond)
+    assert o.factorizations >= 1 and o.precond[0].solver == "superlu"
+    o = pl.plbfgs_minimize(m, a.x, ftol=5e-12, solver="cholmod", refresh=200, precond=a.precond)
+    assert o.factorizations == 0 and o.converged     # same solver, young enough: reused
+    s.close()
+
+
+def test_a_plbfgs_run_stored_before_the_solver_switch_resumes_only_with_superlu(tmp_path):
+    """Runs stored before ``plbfgs_solver`` existed were made with SuperLU: their stored dict
+    resolves to it, they resume with plbfgs_solver="superlu", and a resume with the new default
+    is refused naming the parameter (not silently continued with another factorisation)."""
+    import h5py
+    import json
+
+    from granshear.minimizers import stored_minimizer
+    from granshear.shear import aqs
+    from granshear.store import Store
+
+    d = asdict(resolve_minimizer("plbfgs"))
+    d.pop("plbfgs_solver")
+    assert stored_minimizer(d)["plbfgs_solver"] == "superlu" and resolve_minimizer(d).plbfgs_solver == "superlu"
+    assert "plbfgs_solver" not in stored_minimizer(asdict(FireParams()))
+    s = _jammed(32, 2, 0.86, seed=4)
+    p = s.packing()
+    s.close()
+    st = Store(tmp_path / "a.h5")
+    a = aqs(p, 3e-3, 1e-3, minimizer="plbfgs", plbfgs_solver="superlu", store=st, run="r")
+    with h5py.File(st.path, "a") as f:      # as a run stored before the switch: no plbfgs_solver
+        attrs = json.loads(f["runs/r"].attrs["params"])
+        del attrs["minimizer"]["plbfgs_solver"]
+        f["runs/r"].attrs["params"] = json.dumps(attrs)
+    b = aqs(p, 3e-3, 1e-3, minimizer="plbfgs", plbfgs_solver="superlu", store=st, run="r", resume=True)
+    np.testing.assert_array_equal(b.stress, a.stress)
+    with pytest.raises(ValueError, match="plbfgs_solver: stored 'superlu', requested 'cholmod'"):
+        aqs(p, 3e-3, 1e-3, minimizer="plbfgs", store=st, run="r", resume=True)
+
+
 # ---------------------------------------------------------------------- same minimum as FIRE
 @pytest.mark.parametrize("d,phi", [(2, 0.86), (3, 0.67)])
 def test_plbfgs_and_fire_reach_the_same_minima_over_aqs_steps(d, phi):

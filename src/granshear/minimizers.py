@@ -18,7 +18,7 @@ import numpy as np
 
 from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
 
-__all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "resolve_minimizer", "relax"]
+__all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "resolve_minimizer", "stored_minimizer", "relax"]
 
 #: name -> one-line description of every minimiser ``minimizer=`` accepts (``None`` = the default).
 MINIMIZERS = {
@@ -116,17 +116,33 @@ class PlbfgsParams(_HybridParams):
     plbfgs_max_move: float = 0.05
     plbfgs_skin: float = 0.1
     plbfgs_fire_first: int = 0
+    plbfgs_solver: str = "cholmod"
 
     def validate(self):
         self._check("plbfgs minimiser", ("plbfgs_mu", "plbfgs_max_move", "plbfgs_skin"),
                     ("plbfgs_memory", "plbfgs_maxiter"), 1)
         self._check("plbfgs minimiser", (), ("plbfgs_refresh", "plbfgs_fire_first"), 0)
         self._num("plbfgs_grow", lambda v: 0 <= v < self.plbfgs_skin, f"in [0, plbfgs_skin = {self.plbfgs_skin:g})")
+        from .plbfgs import SOLVERS
+
+        if self.plbfgs_solver not in SOLVERS:
+            raise ValueError(f"plbfgs minimiser: plbfgs_solver must be one of {sorted(SOLVERS)}, "
+                             f"got {self.plbfgs_solver!r}")
         return self
 
 
 #: stored-dict key prefix -> parameter class (a dict without any of them is a plain FireParams)
 _PARAM_CLASSES = {"newton_": NewtonParams, "plbfgs_": PlbfgsParams}
+#: parameters added after runs were stored without them -> the value those runs were made with
+_STORED_BEFORE = {PlbfgsParams: {"plbfgs_solver": "superlu"}}
+
+
+def stored_minimizer(d: dict) -> dict:
+    """A stored ``asdict(params)`` with the keys it lacks filled in by the values it was made
+    with (`_STORED_BEFORE`), e.g. a plbfgs run stored before ``plbfgs_solver`` existed ->
+    "superlu": compare stored and requested minimisers through it."""
+    cls = next((c for pre, c in _PARAM_CLASSES.items() if any(k.startswith(pre) for k in d)), FireParams)
+    return {**_STORED_BEFORE.get(cls, {}), **d}
 
 
 def resolve_minimizer(minimizer=None, **fire) -> FireParams:
@@ -144,7 +160,7 @@ def resolve_minimizer(minimizer=None, **fire) -> FireParams:
         unknown = set(minimizer) - set(cls.__dataclass_fields__)
         if unknown:
             raise TypeError(f"unknown minimiser parameter(s) {sorted(unknown)} in the stored minimiser dict")
-        p = cls(**minimizer)
+        p = cls(**stored_minimizer(minimizer))
     elif isinstance(minimizer, str):
         if minimizer not in MINIMIZERS:
             raise ValueError(f"minimizer must be one of {sorted(MINIMIZERS)} (or a FireParams, or None), "
@@ -431,7 +447,8 @@ def relax_plbfgs(session: LammpsSession, params: PlbfgsParams, halt_energy_per_p
         m = nw.ContactModel(session.diameters, cell, k_v=session.k_v, skin=p.plbfgs_skin)
         out = run(m, x1, ftol=0.5 * p.tol, memory=p.plbfgs_memory, mu=p.plbfgs_mu, grow=p.plbfgs_grow,
                   max_iter=p.plbfgs_maxiter, max_move=p.plbfgs_max_move, halt_energy=halt_energy_per_particle,
-                  refresh=p.plbfgs_refresh, precond=getattr(session, "_plbfgs_precond", None))
+                  refresh=p.plbfgs_refresh, precond=getattr(session, "_plbfgs_precond", None),
+                  solver=p.plbfgs_solver)
         # NOTE: the factorisation outlives the call (AQS steps in a row): measured at P0 = 10,
         # N = 1000 a step needs ~30-60 iterations, and a fresh factorisation costs ~1000 FIRE iterations
         session._plbfgs_precond = out.precond if out.precond and out.precond[0].shape[0] == x0.size else None

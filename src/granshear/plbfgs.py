@@ -43,7 +43,48 @@ import scipy.sparse.linalg as spla
 from .contacts import Contacts
 from .newton import ContactModel, NewtonOutcome, _mean_force
 
-__all__ = ["preconditioner", "gradient_line_search", "plbfgs_minimize"]
+__all__ = ["preconditioner", "gradient_line_search", "plbfgs_minimize", "SOLVERS", "factorize"]
+
+#: sparse factorisations of P (name -> what it is); "cholmod" is the default
+SOLVERS = {
+    "cholmod": "supernodal sparse Cholesky (CHOLMOD, through the cholespy package)",
+    "superlu": "scipy's SuperLU in symmetric mode (MMD ordering on A^T + A, diagonal pivots)",
+}
+
+
+class _Factor:
+    """A factorisation of P with ``shape`` and ``solve(b)`` (b: a vector of P's size)."""
+
+    def __init__(self, P: sp.csc_matrix, solver: str):
+        self.shape, self.solver = P.shape, solver
+        if solver == "superlu":
+            # P is symmetric positive definite: SuperLU's symmetric mode (diagonal pivots) halves
+            # the fill of the general LU (measured N = 1000, 3D: 0.79e6 against 1.37e6 nonzeros)
+            lu = spla.splu(P, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+            self.solve = lu.solve
+        elif solver == "cholmod":
+            from cholespy import CholeskySolverD, MatrixType
+
+            P = P.tocsc()
+            ch = CholeskySolverD(P.shape[0], P.indptr.astype(np.int32), P.indices.astype(np.int32),
+                                 np.ascontiguousarray(P.data, dtype=np.float64), MatrixType.CSC)
+
+            def solve(b):
+                out = np.empty(b.shape[0])
+                ch.solve(np.ascontiguousarray(b, dtype=np.float64), out)
+                return out
+
+            self.solve = solve
+        else:
+            raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
+
+
+def factorize(P: sp.csc_matrix, solver: str = "cholmod") -> _Factor:
+    """A factorisation of the symmetric positive-definite ``P`` by ``solver`` (one of `SOLVERS`).
+    NOTE: CHOLMOD's solve is 2.2-3x faster than SuperLU's at N = 1000 in 3D (1.0-1.1 ms against
+    2.4-3.2 ms, the same factorisation time; N = 256: 0.12 against 0.45 ms; benchmarks/
+    bench_plbfgs_solvers.py), and the solve is the largest part of an L-BFGS iteration."""
+    return _Factor(P, solver)
 
 
 def preconditioner(model: ContactModel, x, mu: float, grow: float) -> sp.csc_matrix:
@@ -128,7 +169,8 @@ def _two_loop_second(S, Y, R, newest, count, z, al):
 
 def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu: float = 1e-3,
                     grow: float = 1e-3, max_iter: int = 10_000, max_move: float = 0.05,
-                    halt_energy: float = -1.0, refresh: int = 0, precond=None) -> NewtonOutcome:
+                    halt_energy: float = -1.0, refresh: int = 0, precond=None,
+                    solver: str = "cholmod") -> NewtonOutcome:
     """L-BFGS with H0 = P^{-1} (`preconditioner` at ``x0``) from ``x0`` until the mean residual
     force per particle of the model < ``ftol`` (or U/N < ``halt_energy`` if that is > 0: reason
     "halted_low_energy", converged=True). ``memory``: number of (s, y) pairs kept. Stops with
@@ -138,7 +180,7 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu:
     once more before giving up on a failed line search. ``precond``: (factorisation, age in
     iterations) of an earlier call's P (`NewtonOutcome.precond`: e.g. the last AQS step's), used
     instead of a fresh one while its age stays below ``refresh`` (any positive-definite P gives the
-    same minimum; only the speed changes). Returns a `NewtonOutcome` (factorizations = fresh
+    same minimum; only the speed changes). ``solver``: the factorisation of P (`SOLVERS`). Returns a `NewtonOutcome` (factorizations = fresh
     factorisations of P, lam_max = mu k_v, precond = (factorisation, age) for the next call)."""
     if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 1:
         raise ValueError(f"memory must be an integer >= 1 (L-BFGS pairs kept), got {memory!r}")
@@ -149,13 +191,13 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu:
     if isinstance(refresh, bool) or not isinstance(refresh, (int, np.integer)) or refresh < 0:
         raise ValueError(f"refresh must be an integer >= 0 (iterations between preconditioner rebuilds), got {refresh!r}")
 
-    def factor(xx):
-        # P is symmetric positive definite: SuperLU's symmetric mode (diagonal pivots) halves the
-        # fill of the general LU (measured N = 1000, 3D: 0.79e6 against 1.37e6 nonzeros)
-        return spla.splu(preconditioner(model, xx, mu, grow), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                         options=dict(SymmetricMode=True))
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
 
-    if precond is not None and refresh and precond[1] < refresh:
+    def factor(xx):
+        return factorize(preconditioner(model, xx, mu, grow), solver)
+
+    if precond is not None and refresh and precond[1] < refresh and getattr(precond[0], "solver", None) == solver:
         lu, nfac, last_fac = precond[0], 0, -int(precond[1])
     else:
         lu, nfac, last_fac = factor(x), 1, 0

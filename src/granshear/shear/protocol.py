@@ -15,7 +15,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..lammps_runtime import FireParams
-from ..minimizers import resolve_minimizer
+from ..minimizers import _PARAM_CLASSES, resolve_minimizer
 from .control import AdaptiveSteps, FixedSteps, StepController
 from .path import check_step
 
@@ -72,8 +72,9 @@ class ShearProtocol:
             raise TypeError(f"protocol must be a ShearProtocol, got {type(protocol).__name__}")
         defaults = {f.name: f.default for f in fields(cls) if f.name != "minimizer"}
         fire = dict(fire or {})
-        for k in [k for k in kw if k in FireParams.__dataclass_fields__ and k not in defaults]:
-            fire[k] = kw.pop(k)
+        minimiser_keys = set().union(*(c.__dataclass_fields__ for c in (FireParams, *_PARAM_CLASSES.values())))
+        for k in [k for k in kw if k in minimiser_keys and k not in defaults]:
+            fire[k] = kw.pop(k)   # e.g. tol, or plbfgs_memory with minimizer="plbfgs"
         for k, v in kw.items():
             if k not in defaults:
                 raise TypeError(f"unknown shear protocol parameter {k!r}; known: {sorted(defaults)} and the "

@@ -15,7 +15,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..lammps_runtime import LammpsSession
-from ..minimizers import relax
+from ..minimizers import relax, stored_minimizer
 from ..packing import Packing
 from ..provenance import provenance, to_jsonable
 from .path import total_strain
@@ -118,8 +118,16 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
                               "overwrite=True to replace it")
     old = {k: v for k, v in attrs["params"].items() if k not in RUN_PROPERTIES}
     new_cmp = {k: v for k, v in jsonable(run_params).items() if k not in RUN_PROPERTIES}
+    for d in (old, new_cmp):   # minimiser parameters added since the run was stored: the values it used
+        if isinstance(d.get("minimizer"), dict):
+            d["minimizer"] = stored_minimizer(d["minimizer"])
     if old != new_cmp:
         diff = sorted(k for k in set(old) | set(new_cmp) if old.get(k) != new_cmp.get(k))
+        if "minimizer" in diff and isinstance(old.get("minimizer"), dict) and isinstance(new_cmp.get("minimizer"), dict):
+            mo, mn = old["minimizer"], new_cmp["minimizer"]
+            diff[diff.index("minimizer")] = "minimizer (" + ", ".join(
+                f"{k}: stored {mo.get(k)!r}, requested {mn.get(k)!r}"
+                for k in sorted(set(mo) | set(mn)) if mo.get(k) != mn.get(k)) + ")"
         raise ValueError(f"{st.path}: run '{run}' was started with other parameters (differ: {diff}); "
                          "use another run name or overwrite=True")
     init = st.read_run_packing(run, "initial")
