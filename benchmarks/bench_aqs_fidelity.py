@@ -92,14 +92,19 @@ def active_variants(verbose=True):
     return out
 
 
+#: the plbfgs settings the atlas' group "plbfgs" was run with (2026-12-16)
+PLBFGS_AS_RUN = dict(plbfgs_solver="superlu", plbfgs_memory=100)
+
+
 def aqs_kwargs(v: dict) -> dict:
     """Keyword arguments of `granshear.shear.aqs` for variant ``v`` (besides packing, max_strain)."""
     kw = dict(step=v["step"], minimizer=v["minimizer"], tol=v["tol"])
     if v["minimizer"] == "plbfgs":
-        # NOTE: the group "plbfgs" was run with SuperLU, the only factorisation then; its stored
-        # runs resume (and compare) with it, not with today's default (CHOLMOD: the same minima,
-        # another path at plastic events; benchmarks/bench_plbfgs_solvers.py)
-        kw["plbfgs_solver"] = v.get("plbfgs_solver", "superlu")
+        # NOTE: the group "plbfgs" was run with SuperLU and memory 100, the settings then; its
+        # stored runs resume (and compare) with them, not with today's defaults (CHOLMOD, memory
+        # 50: the same minima, ~2x faster, another path at some plastic events;
+        # benchmarks/bench_plbfgs_solvers.py)
+        kw.update(PLBFGS_AS_RUN, **{k: v[k] for k in PLBFGS_AS_RUN if k in v})
     if v["controller"] == "adaptive":
         kw["max_step"] = v["max_step"]
     if v.get("halt"):

@@ -43,6 +43,7 @@ VARIANTS = {   # name -> keyword arguments of plbfgs_minimize
     "cholmod m10": dict(solver="cholmod", memory=10),
     "cholmod m20 r500": dict(solver="cholmod", memory=20, refresh=500),
     "cholmod m50 r500": dict(solver="cholmod", memory=50, refresh=500),
+    "cholmod m10 r500": dict(solver="cholmod", memory=10, refresh=500),
 }
 
 
@@ -194,7 +195,7 @@ def main(argv=None):
             ap.error("--steps must be >= 1 and --step in (0, 0.1)")
         rows = run(a.n, a.p0, a.steps, a.step, variants=a.variants)
         data = json.loads(OUT.read_text()) if OUT.exists() else {}
-        case = f"N={a.n} P0={a.p0:g} step={a.step:g}"
+        case = f"N={a.n} P0={a.p0:g} step={a.step:g}" + (f" [{', '.join(a.variants)}]" if a.variants else "")
         data[case] = dict(rows=rows, summary=summary(rows), date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                           note="machine shared with a 2-worker ensemble run: compare the ratios")
         OUT.parent.mkdir(parents=True, exist_ok=True)

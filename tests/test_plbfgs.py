@@ -261,7 +261,8 @@ def test_aqs_through_the_switch_gives_the_fire_curve():
     s.close()
     a = aqs(p, 5e-3, 1e-3)
     b = aqs(p, 5e-3, 1e-3, minimizer="plbfgs")
-    assert b.params["minimizer"]["plbfgs_grow"] == 1e-3 and b.params["minimizer"]["plbfgs_memory"] == 100
+    mp = b.params["minimizer"]
+    assert mp["plbfgs_grow"] == 1e-3 and mp["plbfgs_memory"] == 50 and mp["plbfgs_solver"] == "cholmod"
     assert np.allclose(b.stress, a.stress, rtol=0, atol=1e-8 * float(np.max(a.pressure)))
     assert np.allclose(b.pressure, a.pressure, rtol=1e-8)
 

@@ -110,7 +110,7 @@ class PlbfgsParams(_HybridParams):
 
     plbfgs_mu: float = 1e-3
     plbfgs_grow: float = 1e-3
-    plbfgs_memory: int = 100
+    plbfgs_memory: int = 50
     plbfgs_refresh: int = 200
     plbfgs_maxiter: int = 10_000
     plbfgs_max_move: float = 0.05
@@ -134,13 +134,14 @@ class PlbfgsParams(_HybridParams):
 #: stored-dict key prefix -> parameter class (a dict without any of them is a plain FireParams)
 _PARAM_CLASSES = {"newton_": NewtonParams, "plbfgs_": PlbfgsParams}
 #: parameters added after runs were stored without them -> the value those runs were made with
-_STORED_BEFORE = {PlbfgsParams: {"plbfgs_solver": "superlu"}}
+_STORED_BEFORE = {PlbfgsParams: {"plbfgs_solver": "superlu", "plbfgs_fire_first": 0}}
 
 
 def stored_minimizer(d: dict) -> dict:
     """A stored ``asdict(params)`` with the keys it lacks filled in by the values it was made
     with (`_STORED_BEFORE`), e.g. a plbfgs run stored before ``plbfgs_solver`` existed ->
-    "superlu": compare stored and requested minimisers through it."""
+    "superlu", before ``plbfgs_fire_first`` -> 0: compare stored and requested minimisers
+    through it (`granshear.shear.runner.stored_run`)."""
     cls = next((c for pre, c in _PARAM_CLASSES.items() if any(k.startswith(pre) for k in d)), FireParams)
     return {**_STORED_BEFORE.get(cls, {}), **d}
 

@@ -167,7 +167,7 @@ def _two_loop_second(S, Y, R, newest, count, z, al):
         z += (al[k] - R[c] * np.dot(Y[c], z)) * S[c]
 
 
-def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 100, mu: float = 1e-3,
+def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 50, mu: float = 1e-3,
                     grow: float = 1e-3, max_iter: int = 10_000, max_move: float = 0.05,
                     halt_energy: float = -1.0, refresh: int = 0, precond=None,
                     solver: str = "cholmod") -> NewtonOutcome:
