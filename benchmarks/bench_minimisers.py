@@ -42,6 +42,8 @@ METHODS = {
     "fire tol 1e-12": dict(minimizer="fire", tol=1e-12),   # FIRE's own precision at the paper's tol
     "newton (switch 1e-8)": dict(minimizer="newton", newton_switch=1e-8),
     "plbfgs": dict(minimizer="plbfgs"),
+    # the first version's settings (SuperLU, memory 100) beside today's defaults (CHOLMOD, memory 50)
+    "plbfgs superlu m100": dict(minimizer="plbfgs", plbfgs_solver="superlu", plbfgs_memory=100),
     "plbfgs fire-first 5000": dict(minimizer="plbfgs", plbfgs_fire_first=5000),
     # FIRE's own choice of basin: the paper's FIRE with a smaller largest step (tmax 1 against 2)
     "fire tmax 1": dict(minimizer="fire", tmax=1.0),

@@ -11,10 +11,15 @@ one before this benchmark: SuperLU, memory 100). No LAMMPS: this isolates the mi
 Per step and variant: iterations, force evaluations, wall time, the time in the solves with P and
 in the two-loop recursion, and the distance of the minimum from the first variant's
 (largest non-rattler displacement after removing the mean translation, relative energy
-difference; the chain does not wrap positions, so no minimum images are needed). A preconditioner is handed on between the steps of one variant, as in a LAMMPS
+difference; the chain does not wrap positions, so no minimum images are needed). A
+preconditioner is handed on between the steps of one variant, as in a LAMMPS
 session. Writes benchmarks/results/bench_plbfgs_solvers.json (merged per case) and .png.
 
+Section ``solves``: the factorisation and one solve with P alone, per backend (and qdldl, an
+LDL^T, where installed), on the quenched packings.
+
 Usage: python benchmarks/bench_plbfgs_solvers.py run --n 1000 --p0 1e-2 --steps 6
+       python benchmarks/bench_plbfgs_solvers.py solves
        python benchmarks/bench_plbfgs_solvers.py plot
 """
 from __future__ import annotations
@@ -123,7 +128,8 @@ def run(n, p0, steps, step, seed=0, variants=None):
             row = dict(n=n, p0=p0, d=d, step_index=k, strain=(k + 1) * step, variant=v, converged=bool(o.converged),
                        reason=o.reason, iterations=int(o.iterations), evaluations=int(o.evaluations),
                        factorizations=int(o.factorizations), wall=wall, solve_s=solve_s, two_loop_s=loop_s,
-                       ms_per_iteration=1e3 * wall / max(o.iterations, 1), energy=float(U), mean_force=float(o.mean_force))
+                       ms_per_iteration=1e3 * wall / max(o.iterations, 1), energy=float(U),
+                       mean_force=float(o.mean_force))
             if ref is None:
                 ref = (o.x, U, rat)
                 row.update(dx_max=0.0, dU_rel=0.0)
@@ -139,6 +145,41 @@ def run(n, p0, steps, step, seed=0, variants=None):
                   f"dx {row['dx_max']:.1e} dU {row['dU_rel']:.1e} {o.reason}", flush=True)
         x = ref[0]                              # the chain follows the first variant
     return rows
+
+
+def solves(cases=((1000, 1e-2), (1000, 10.0), (256, 1e-2)), repeats=200):
+    """Factorisation and solve times (ms) of P at each cached quenched packing, per backend."""
+    import scipy.sparse as sp
+
+    out = {}
+    for n, p0 in cases:
+        z = np.load(make(n, p0, 0))
+        m = ContactModel(z["diameters"], np.diag(z["box"]).astype(float), k_v=1e3, skin=0.1)
+        P = pl.preconditioner(m, z["positions"].astype(float), 1e-3, 1e-3)
+        b = np.random.default_rng(0).normal(size=P.shape[0])
+        backends = {k: (lambda k=k: pl.factorize(P, k)) for k in pl.SOLVERS}
+        try:
+            import qdldl
+
+            backends["qdldl"] = lambda: qdldl.Solver(sp.triu(P).tocsc())
+        except ImportError:
+            pass
+        row = {}
+        for k, make_f in backends.items():
+            t = time.perf_counter()
+            f = make_f()
+            tf = time.perf_counter() - t
+            f.solve(b)
+            t = time.perf_counter()
+            for _ in range(repeats):
+                z_ = f.solve(b)
+            ts = (time.perf_counter() - t) / repeats
+            row[k] = dict(factor_ms=1e3 * tf, solve_ms=1e3 * ts,
+                          residual=float(np.linalg.norm(P @ z_ - b) / np.linalg.norm(b)))
+            print(f"N={n} P0={p0:g} {k:8s} factor {1e3 * tf:7.1f} ms  solve {1e3 * ts:6.3f} ms  "
+                  f"residual {row[k]['residual']:.1e}", flush=True)
+        out[f"N={n} P0={p0:g}"] = dict(dof=int(P.shape[0]), nnz=int(P.nnz), backends=row)
+    return out
 
 
 def summary(rows):
@@ -164,7 +205,7 @@ def plot(path=OUT):
     import matplotlib.pyplot as plt
 
     data = json.loads(path.read_text())
-    cases = sorted(data)
+    cases = sorted(k for k in data if k != "solves")
     fig, axes = plt.subplots(1, len(cases), figsize=(5.5 * len(cases), 4.2), squeeze=False)
     for ax, case in zip(axes[0], cases):
         s = data[case]["summary"]
@@ -188,6 +229,7 @@ def main(argv=None):
     r.add_argument("--steps", type=int, default=6)
     r.add_argument("--step", type=float, default=1e-4)
     r.add_argument("--variants", nargs="*", choices=sorted(VARIANTS), default=None)
+    sub.add_parser("solves", help="factorisation and solve times of P alone, per backend")
     sub.add_parser("plot", help="the chart from the stored results")
     a = ap.parse_args(argv)
     if a.cmd == "run":
@@ -204,6 +246,11 @@ def main(argv=None):
             print(f"{v:14s} it {s['iterations']:8.0f} wall {s['wall']:6.2f} s  {s['ms_per_iteration']:.2f} ms/it  "
                   f"solve {s['solve_fraction']:.0%} two-loop {s['two_loop_fraction']:.0%}  wall/first "
                   f"{s['wall_ratio_to_first']:.2f}  dx_max {s['dx_max']:.1e}")
+    elif a.cmd == "solves":
+        data = json.loads(OUT.read_text()) if OUT.exists() else {}
+        data["solves"] = dict(results=solves(), date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                              note="machine shared with a 2-worker ensemble run: compare the ratios")
+        OUT.write_text(json.dumps(data, indent=1))
     plot()
 
 

@@ -252,6 +252,18 @@ def test_cost_model_reproduces_its_measured_table():
     coarse, fine = pl.estimate_sample_seconds(t), pl.estimate_sample_seconds(dict(t, step=5e-4))
     aqs = lambda step: (0.1 / step) * pl.aqs_seconds_per_step(1000, 10.0, step)  # noqa: E731
     assert fine - coarse == pytest.approx(aqs(5e-4) - aqs(2e-3))
+    # another AQS minimiser scales the AQS part only, by its measured factor per regime and N
+    for p0, regime in ((1e-2, "near_jamming"), (10.0, "over_compressed")):
+        f = pl.AQS_MINIMIZER_FACTOR["plbfgs"][regime]
+        for n in f:
+            fire = pl.aqs_seconds_per_step(n, p0, 5e-4)
+            assert pl.aqs_seconds_per_step(n, p0, 5e-4, "plbfgs") == pytest.approx(f[n] * fire)
+        assert pl.aqs_seconds_per_step(8000, p0, 5e-4, "plbfgs") == pytest.approx(
+            f[max(f)] * pl.aqs_seconds_per_step(8000, p0, 5e-4))      # beyond the table: its last factor
+        tj = dict(t, p0=p0)
+        d = pl.estimate_sample_seconds(dict(tj, aqs_minimizer="plbfgs")) - pl.estimate_sample_seconds(tj)
+        assert d == pytest.approx((0.1 / 2e-3) * (f[1000] - 1) * pl.aqs_seconds_per_step(1000, p0, 2e-3))
+    assert pl.aqs_seconds_per_step(1000, 10.0, 2e-3, "fire") == pl.aqs_seconds_per_step(1000, 10.0, 2e-3)
 
 
 def test_per_item_parameters_take_one_number_or_one_per_item():

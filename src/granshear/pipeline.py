@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -332,17 +333,39 @@ def estimate_prep_seconds(task: dict) -> float:
     return sweeps * 3e-7 * t["n"]
 
 
-def aqs_seconds_per_step(n: int, p0: float, step: float) -> float:
-    """Measured-table estimate of one AQS step's wall time (s, one loaded core)."""
+#: wall time of an AQS step with ``aqs_minimizer`` relative to the paper's FIRE on the same
+#: steps (regime -> {N: factor}, interpolated like the tables above; minimisers not listed: 1).
+#: Measured side by side (docs/minimisers.md): near jamming, N = 128: 0.45 (the atlas, plbfgs
+#: against FIRE both at delta eps = 5e-4: 0.10-0.14 against 0.23-0.31 of the reference);
+#: N = 1000: 0.55 at delta eps = 1e-4 on the steps it converges on (1.8x; one step in six fell
+#: back to FIRE, which made that chain even), 0.3 on delta eps = 5e-4 steps that unjam (with
+#: SuperLU; CHOLMOD halves an iteration's cost) -> 0.5. Over-compressed: N = 1000: 1.4 (0.71x
+#: FIRE's speed); N = 128: 1.0 (not measured apart from the atlas' 5e-4 rows: assumed even).
+AQS_MINIMIZER_FACTOR = {
+    "plbfgs": {"near_jamming": {128: 0.45, 1000: 0.5}, "over_compressed": {128: 1.0, 1000: 1.4}},
+}
+
+
+def aqs_seconds_per_step(n: int, p0: float, step: float, minimizer: Optional[str] = None) -> float:
+    """Measured-table estimate of one AQS step's wall time (s, one loaded core) with the paper's
+    FIRE, or with ``minimizer`` (a name of `granshear.minimizers.MINIMIZERS`) by
+    `AQS_MINIMIZER_FACTOR`."""
     regime = "near_jamming" if p0 < 1 else "over_compressed"
-    return _loglog(AQS_SECONDS_PER_STEP[regime], n) * (step / TABLE_STEP) ** STEP_EXPONENT
+    t = _loglog(AQS_SECONDS_PER_STEP[regime], n) * (step / TABLE_STEP) ** STEP_EXPONENT
+    factor = AQS_MINIMIZER_FACTOR.get(minimizer, {}).get(regime)
+    if factor:
+        ns = sorted(factor)
+        t *= factor[ns[0]] if n <= ns[0] else factor[ns[-1]] if n >= ns[-1] else float(
+            np.interp(np.log(n), np.log(ns), [factor[k] for k in ns]))
+    return t
 
 
 def estimate_sample_seconds(task: dict) -> float:
     """Rough single-core cost (s) of `sample_task` for ``task`` (keys of SAMPLE_DEFAULTS), from
     the measured table above; a task with a shared preparation (``prep``) does not count it
     (see `estimate_prep_seconds`). Adaptive steps (``max_step``) are costed as fixed ``step``
-    (near jamming that is what they cost; over-compressed states save more)."""
+    (near jamming that is what they cost; over-compressed states save more); ``aqs_minimizer``
+    by `AQS_MINIMIZER_FACTOR` (the quench stays FIRE)."""
     t = dict(SAMPLE_DEFAULTS)
     t.update(task)
     n = t["n"]
@@ -350,5 +373,5 @@ def estimate_sample_seconds(task: dict) -> float:
     phi_from = t["phi_start"] if t["phi_g"] is None else t["phi_g"]
     n_min = max(0.0, 0.655 - phi_from) / t["dphi0"] + 60 + (0.03 * min(1.0, t["p0"] / 10) ** 0.5) / t["dphi_p"]
     quench = n_min * _loglog(QUENCH_SECONDS_PER_MINIMIZATION, n)
-    aqs = (t["max_strain"] / t["step"]) * aqs_seconds_per_step(n, t["p0"], t["step"])
+    aqs = (t["max_strain"] / t["step"]) * aqs_seconds_per_step(n, t["p0"], t["step"], t.get("aqs_minimizer"))
     return swap + quench + aqs

@@ -180,7 +180,8 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 50, mu: 
     once more before giving up on a failed line search. ``precond``: (factorisation, age in
     iterations) of an earlier call's P (`NewtonOutcome.precond`: e.g. the last AQS step's), used
     instead of a fresh one while its age stays below ``refresh`` (any positive-definite P gives the
-    same minimum; only the speed changes). ``solver``: the factorisation of P (`SOLVERS`). Returns a `NewtonOutcome` (factorizations = fresh
+    same minimum; only the speed changes). ``solver``: the factorisation of P (`SOLVERS`).
+    Returns a `NewtonOutcome` (factorizations = fresh
     factorisations of P, lam_max = mu k_v, precond = (factorisation, age) for the next call)."""
     if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 1:
         raise ValueError(f"memory must be an integer >= 1 (L-BFGS pairs kept), got {memory!r}")

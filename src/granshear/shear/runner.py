@@ -123,8 +123,8 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
             d["minimizer"] = stored_minimizer(d["minimizer"])
     if old != new_cmp:
         diff = sorted(k for k in set(old) | set(new_cmp) if old.get(k) != new_cmp.get(k))
-        if "minimizer" in diff and isinstance(old.get("minimizer"), dict) and isinstance(new_cmp.get("minimizer"), dict):
-            mo, mn = old["minimizer"], new_cmp["minimizer"]
+        mo, mn = old.get("minimizer"), new_cmp.get("minimizer")
+        if "minimizer" in diff and isinstance(mo, dict) and isinstance(mn, dict):
             diff[diff.index("minimizer")] = "minimizer (" + ", ".join(
                 f"{k}: stored {mo.get(k)!r}, requested {mn.get(k)!r}"
                 for k in sorted(set(mo) | set(mn)) if mo.get(k) != mn.get(k)) + ")"
