@@ -244,10 +244,17 @@ def _line_search(model, x, p, U0, F0, max_move, max_evals=16, c1=1e-4, c2=0.1, t
                 return best
             t = min(2.0 * t, t_cap)
         else:
-            (a, da), (b, db) = lo, hi
-            ts = a - da * (b - a) / (db - da) if db > da else 0.5 * (a + b)
-            t = float(np.clip(ts, a + 0.1 * (b - a), b - 0.1 * (b - a)))
+            t = secant_step(lo, hi)
     return best
+
+
+def secant_step(lo, hi) -> float:
+    """The next trial step of a bracketing line search on phi'(t): the secant root of the points
+    ``lo`` = (a, phi'(a) < 0) and ``hi`` = (b, phi'(b)), kept 10 % of the bracket away from its
+    ends (bisection if phi' does not rise across it)."""
+    (a, da), (b, db) = lo, hi
+    ts = a - da * (b - a) / (db - da) if db > da else 0.5 * (a + b)
+    return float(np.clip(ts, a + 0.1 * (b - a), b - 0.1 * (b - a)))
 
 
 def _shifted_factor(H, k_v, lam0, lam_safe=None):

@@ -41,7 +41,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .contacts import Contacts
-from .newton import ContactModel, NewtonOutcome, _mean_force
+from .newton import ContactModel, NewtonOutcome, _mean_force, secant_step
 
 __all__ = ["preconditioner", "gradient_line_search", "plbfgs_minimize", "SOLVERS", "factorize"]
 
@@ -138,9 +138,7 @@ def gradient_line_search(model: ContactModel, x, p, U0: float, F0, max_move: flo
         if hi is None:
             t = min(2.0 * t, t_cap)
         else:
-            (a, da), (b, db) = lo, hi
-            ts = a - da * (b - a) / (db - da) if db > da else 0.5 * (a + b)
-            t = float(np.clip(ts, a + 0.1 * (b - a), b - 0.1 * (b - a)))
+            t = secant_step(lo, hi)
     return best
 
 
