@@ -9,7 +9,8 @@ minimised by each variant (solver x memory); the chain follows the first variant
 one before this benchmark: SuperLU, memory 100). No LAMMPS: this isolates the minimiser.
 
 Per step and variant: iterations, force evaluations, wall time, the time in the solves with P and
-in the two-loop recursion, and the distance of the minimum from the first variant's
+in the two-loop recursion, the longest plateau (iterations without a 10x fall of the best mean
+force: what a stall criterion must allow), and the distance of the minimum from the first variant's
 (largest non-rattler displacement after removing the mean translation, relative energy
 difference; the chain does not wrap positions, so no minimum images are needed). A
 preconditioner is handed on between the steps of one variant, as in a LAMMPS
@@ -50,6 +51,19 @@ VARIANTS = {   # name -> keyword arguments of plbfgs_minimize
     "cholmod m50 r500": dict(solver="cholmod", memory=50, refresh=500),
     "cholmod m10 r500": dict(solver="cholmod", memory=10, refresh=500),
 }
+
+
+def longest_plateau(trace, factor=10.0) -> int:
+    """The most iterations in a row in which the best mean force so far did not fall by
+    ``factor`` (what a stall criterion "no factor-x progress in k iterations" must exceed)."""
+    best, since, worst = float("inf"), 0, 0
+    anchor = float("inf")
+    for k, f in enumerate(trace):
+        best = min(best, f)
+        if best < anchor / factor:
+            anchor, since = best, k
+        worst = max(worst, k - since)
+    return int(worst)
 
 
 class _Timed:
@@ -114,9 +128,10 @@ def run(n, p0, steps, step, seed=0, variants=None):
             timer = timers[v]
             orig = timer.install()
             s0, l0 = timer.solve, timer.loop
+            trace = []
             t0 = time.perf_counter()
             try:
-                o = pl.plbfgs_minimize(m, x, ftol=5e-12, mu=1e-3, grow=1e-3, max_iter=20_000,
+                o = pl.plbfgs_minimize(m, x, ftol=5e-12, mu=1e-3, grow=1e-3, max_iter=20_000, trace=trace,
                                        precond=precond[v], **{"refresh": 200, **VARIANTS[v]})
             finally:
                 _Timed.uninstall(orig)
@@ -129,7 +144,8 @@ def run(n, p0, steps, step, seed=0, variants=None):
                        reason=o.reason, iterations=int(o.iterations), evaluations=int(o.evaluations),
                        factorizations=int(o.factorizations), wall=wall, solve_s=solve_s, two_loop_s=loop_s,
                        ms_per_iteration=1e3 * wall / max(o.iterations, 1), energy=float(U),
-                       mean_force=float(o.mean_force))
+                       mean_force=float(o.mean_force), plateau=longest_plateau(trace),
+                       plateau_100=longest_plateau(trace, 100.0))
             if ref is None:
                 ref = (o.x, U, rat)
                 row.update(dx_max=0.0, dU_rel=0.0)
@@ -142,7 +158,7 @@ def run(n, p0, steps, step, seed=0, variants=None):
             rows.append(row)
             print(f"step {k} {v:14s} it {o.iterations:6d} ev {o.evaluations:6d} wall {wall:6.2f} s "
                   f"({row['ms_per_iteration']:.2f} ms/it; solve {solve_s:.2f} s, two-loop {loop_s:.2f} s) "
-                  f"dx {row['dx_max']:.1e} dU {row['dU_rel']:.1e} {o.reason}", flush=True)
+                  f"dx {row['dx_max']:.1e} dU {row['dU_rel']:.1e} plateau {row['plateau']} {o.reason}", flush=True)
         x = ref[0]                              # the chain follows the first variant
     return rows
 
@@ -195,6 +211,7 @@ def summary(rows):
                       two_loop_fraction=float(np.sum([r["two_loop_s"] for r in rs]) / np.sum([r["wall"] for r in rs])),
                       wall_ratio_to_first=float(np.sum([r["wall"] for r in rs]) / np.sum([r["wall"] for r in base])),
                       dx_max=float(np.max([r["dx_max"] for r in rs])),
+                      plateau_max=int(np.max([r.get("plateau", 0) for r in rs])),
                       all_converged=all(r["converged"] for r in rs))
     return out
 
@@ -229,15 +246,16 @@ def main(argv=None):
     r.add_argument("--steps", type=int, default=6)
     r.add_argument("--step", type=float, default=1e-4)
     r.add_argument("--variants", nargs="*", choices=sorted(VARIANTS), default=None)
+    r.add_argument("--seed", type=int, default=0)
     sub.add_parser("solves", help="factorisation and solve times of P alone, per backend")
     sub.add_parser("plot", help="the chart from the stored results")
     a = ap.parse_args(argv)
     if a.cmd == "run":
         if a.steps < 1 or not (0 < a.step < 0.1):
             ap.error("--steps must be >= 1 and --step in (0, 0.1)")
-        rows = run(a.n, a.p0, a.steps, a.step, variants=a.variants)
+        rows = run(a.n, a.p0, a.steps, a.step, seed=a.seed, variants=a.variants)
         data = json.loads(OUT.read_text()) if OUT.exists() else {}
-        case = f"N={a.n} P0={a.p0:g} step={a.step:g}" + (f" [{', '.join(a.variants)}]" if a.variants else "")
+        case = f"N={a.n} P0={a.p0:g} step={a.step:g}" + (f" seed={a.seed}" if a.seed else "") + (f" [{', '.join(a.variants)}]" if a.variants else "")
         data[case] = dict(rows=rows, summary=summary(rows), date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                           note="machine shared with a 2-worker ensemble run: compare the ratios")
         OUT.parent.mkdir(parents=True, exist_ok=True)

@@ -168,7 +168,7 @@ def _two_loop_second(S, Y, R, newest, count, z, al):
 def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 50, mu: float = 1e-3,
                     grow: float = 1e-3, max_iter: int = 10_000, max_move: float = 0.05,
                     halt_energy: float = -1.0, refresh: int = 0, precond=None,
-                    solver: str = "cholmod") -> NewtonOutcome:
+                    solver: str = "cholmod", trace: list = None) -> NewtonOutcome:
     """L-BFGS with H0 = P^{-1} (`preconditioner` at ``x0``) from ``x0`` until the mean residual
     force per particle of the model < ``ftol`` (or U/N < ``halt_energy`` if that is > 0: reason
     "halted_low_energy", converged=True). ``memory``: number of (s, y) pairs kept. Stops with
@@ -179,7 +179,7 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 50, mu: 
     iterations) of an earlier call's P (`NewtonOutcome.precond`: e.g. the last AQS step's), used
     instead of a fresh one while its age stays below ``refresh`` (any positive-definite P gives the
     same minimum; only the speed changes). ``solver``: the factorisation of P (`SOLVERS`).
-    Returns a `NewtonOutcome` (factorizations = fresh
+    ``trace``: a list that gets the mean residual force of every iterate (benchmarks). Returns a `NewtonOutcome` (factorizations = fresh
     factorisations of P, lam_max = mu k_v, precond = (factorisation, age) for the next call)."""
     if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 1:
         raise ValueError(f"memory must be an integer >= 1 (L-BFGS pairs kept), got {memory!r}")
@@ -214,7 +214,10 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 50, mu: 
     for it in range(max_iter):
         if not math.isfinite(U):
             return done(False, it, "non-finite energy")
-        if _mean_force(F) < ftol:
+        mf = _mean_force(F)
+        if trace is not None:
+            trace.append(mf)
+        if mf < ftol:
             return done(True, it, "converged")
         if halt_energy > 0 and U / n_pos < halt_energy:
             return done(True, it, "halted_low_energy")
