@@ -99,8 +99,12 @@ def test_both_factorisations_solve_with_p_and_reach_the_same_minimum(d, phi):
     exact = spla.spsolve(P, b)
     for k, z in zs.items():
         assert np.abs(z - exact).max() < 1e-10 * np.abs(exact).max(), k
-    outs = {k: pl.plbfgs_minimize(nw.ContactModel(s.diameters, _cell(s)), x, ftol=5e-12, solver=k) for k in pl.SOLVERS}
+    traces = {k: [] for k in pl.SOLVERS}
+    outs = {k: pl.plbfgs_minimize(nw.ContactModel(s.diameters, _cell(s)), x, ftol=5e-12, solver=k, trace=traces[k])
+            for k in pl.SOLVERS}
     assert all(o.converged for o in outs.values()), {k: o.reason for k, o in outs.items()}
+    for k, o in outs.items():     # the trace: the mean force of every iterate, the last below ftol
+        assert len(traces[k]) == o.iterations + 1 and traces[k][-1] == o.mean_force < 5e-12 < traces[k][0]
     a, c = outs["cholmod"], outs["superlu"]
     _, _, ca = m.evaluate(a.x)
     nr = ~rattlers(ca, d)
