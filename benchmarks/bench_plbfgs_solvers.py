@@ -217,23 +217,47 @@ def summary(rows):
 
 
 def plot(path=OUT):
+    """One panel per case with several variants (cost per iteration against iterations per
+    step, labelled with the wall time relative to the case's first variant), and one panel of
+    the plateaus (longest stretch without a 10x fall of the best mean force) against the
+    iterations of each step, over every case that recorded them."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     data = json.loads(path.read_text())
-    cases = sorted(k for k in data if k != "solves")
-    fig, axes = plt.subplots(1, len(cases), figsize=(5.5 * len(cases), 4.2), squeeze=False)
-    for ax, case in zip(axes[0], cases):
-        s = data[case]["summary"]
-        for v, r in s.items():
-            ax.scatter(r["iterations"], r["wall"], s=40)
-            ax.annotate(f"{v}\n{r['ms_per_iteration']:.2f} ms/it", (r["iterations"], r["wall"]), fontsize=7)
-        ax.set_xlabel("L-BFGS iterations per AQS step (mean)")
-        ax.set_ylabel("wall time per AQS step (s)")
-        ax.set_title(case, fontsize=9)
+    cases = sorted(k for k in data if k != "solves" and len(data[k]["summary"]) > 1)
+    ncol = 3
+    nrow = -(-(len(cases) + 1) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 4.0 * nrow), squeeze=False)
+    for ax, case in zip(axes.flat, cases):
+        for v, r in data[case]["summary"].items():
+            ax.scatter(r["ms_per_iteration"], r["iterations"], s=40)
+            ax.annotate(f"{v}: wall x{r['wall_ratio_to_first']:.2f}", (r["ms_per_iteration"], r["iterations"]),
+                        fontsize=7)
+        ax.set_xlabel("ms per L-BFGS iteration")
+        ax.set_ylabel("iterations per AQS step (mean)")
+        steps = next(iter(data[case]["summary"].values()))["steps"]
+        ax.set_title(f"{case.split(' [')[0]}, {steps} steps ({data[case]['date']})", fontsize=8)
+    ax = axes.flat[len(cases)]
+    for case, c in sorted(data.items()):
+        rows = [r for r in c.get("rows", []) if "plateau" in r] if case != "solves" else []
+        if rows:
+            ax.scatter([r["iterations"] for r in rows], [r["plateau"] for r in rows], s=14,
+                       marker="o", label=case.split(" [")[0])
+            bad = [r for r in rows if not r["converged"]]
+            ax.scatter([r["iterations"] for r in bad], [r["plateau"] for r in bad], s=60, facecolors="none",
+                       edgecolors="r")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("iterations of the step")
+    ax.set_ylabel("longest plateau (iterations without a 10x fall)")
+    ax.set_title("plateaus (red ring: not converged)", fontsize=9)
+    ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(cases) + 1:]:
+        ax.set_visible(False)
     fig.tight_layout()
-    fig.savefig(path.with_suffix(".png"), dpi=120)
+    fig.savefig(path.with_suffix(".png"), dpi=110)
     print(f"chart: {path.with_suffix('.png')}")
 
 
