@@ -172,29 +172,36 @@ def merge(key, val):
 
 
 def plot():
+    """Per AQS case two panels (force evaluations and wall time per step, every method), cases
+    laid out four to a row."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     data = json.loads(OUT.read_text())
     cases = [k for k in data if k.startswith("aqs")]
-    nc = max(len(cases), 1)
-    fig, axes = plt.subplots(2, nc, figsize=(4.2 * nc, 6.4), squeeze=False)
-    for col, k in enumerate(cases):
+    ncol = min(4, max(len(cases), 1))
+    nrow = -(-max(len(cases), 1) // ncol)
+    fig, axes = plt.subplots(2 * nrow, ncol, figsize=(4.4 * ncol, 3.3 * 2 * nrow), squeeze=False)
+    for i, k in enumerate(cases):
         c = data[k]
+        top, bot = axes[2 * (i // ncol), i % ncol], axes[2 * (i // ncol) + 1, i % ncol]
         for name, rr in c["rows"].items():
             st = [r["step"] for r in rr]
             sm = c["summary"][name]
-            axes[0, col].semilogy(st, [r["evaluations"] for r in rr], "o-", ms=3,
-                                  label=f"{name}: {sm['evaluations_mean']:.0f}/step")
-            axes[1, col].semilogy(st, [r["wall"] for r in rr], "o-", ms=3, label=f"{name}: {sm['wall_mean']:.2f} s/step")
-        axes[0, col].set_title(f"AQS 3D N={c['n']} P0={c['p0']:g} (delta eps = {c.get('step', 1e-4):g})", fontsize=9)
-        axes[0, col].set_ylabel("force evaluations per step")
-        axes[1, col].set_ylabel("wall time per step [s] (loaded 2-core machine)")
-        axes[1, col].set_xlabel("step")
-        for ax in axes[:, col]:
+            top.semilogy(st, [r["evaluations"] for r in rr], "o-", ms=3, label=f"{name}: {sm['evaluations_mean']:.0f}/step")
+            bot.semilogy(st, [r["wall"] for r in rr], "o-", ms=3, label=f"{name}: {sm['wall_mean']:.2f} s/step")
+        tag = "_".join(x for x in k.split("_")[3:] if not x.startswith("step")) or "first"   # --tag
+        top.set_title(f"AQS 3D N={c['n']} P0={c['p0']:g} δε={c.get('step', 1e-4):g} [{tag}]", fontsize=9)
+        top.set_ylabel("force evaluations per step")
+        bot.set_ylabel("wall per step [s] (loaded)")
+        bot.set_xlabel("step")
+        for ax in (top, bot):
             ax.legend(fontsize=6)
+    for j in range(len(cases), nrow * ncol):
+        axes[2 * (j // ncol), j % ncol].set_visible(False)
+        axes[2 * (j // ncol) + 1, j % ncol].set_visible(False)
     fig.tight_layout()
-    fig.savefig(OUT.with_suffix(".png"), dpi=110)
+    fig.savefig(OUT.with_suffix(".png"), dpi=100)
 
 
 def table() -> str:
