@@ -281,9 +281,11 @@ def test_per_item_parameters_take_one_number_or_one_per_item():
     assert steps == {1e-2: 5e-4, 10.0: 2e-3}
     # the AQS minimiser per P0: recorded on a task only when set (older runs' tasks are unchanged)
     assert all("aqs_minimizer" not in t for t in fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1)))
-    mins = {t["p0"]: t["aqs_minimizer"] for t in
-            fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1, aqs_minimizer=["plbfgs", "fire"]))}
-    assert mins == {1e-2: "plbfgs", 10.0: "fire"}
+    mixed = fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1, aqs_minimizer=["plbfgs", "fire"]))
+    assert {t["p0"]: t.get("aqs_minimizer") for t in mixed} == {1e-2: "plbfgs", 10.0: None}
+    # "fire" is the paper's FIRE, i.e. unset: those tasks are the plain run's, key for key
+    plain = fig3.tasks_for(dict(fig3.PRESETS["central"], samples=1))
+    assert [t for t in mixed if t["p0"] == 10.0] == [t for t in plain if t["p0"] == 10.0]
     assert fig3.main(["--preset", "central", "--set", 'aqs_minimizer=["plbfgs", "fire"]', "--estimate-only"]) == 0
     for bad, match in (("step=[1e-3]", "one value per p0"), ("step=true", "step"),
                        ("aqs_minimizer=bfgs", "aqs_minimizer"), ("aqs_minimizer=[\"plbfgs\"]", "one value per p0"),

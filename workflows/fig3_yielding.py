@@ -124,6 +124,10 @@ def tasks_for(p: dict) -> list:
     # (e.g. ["plbfgs", null]: docs/minimisers.md finds it 2.7-3.8x faster near jamming at N = 1000,
     # slower at P0 = 10); recorded on a sample only when set
     mins = per_item(dict(p, aqs_minimizer=p.get("aqs_minimizer")), "aqs_minimizer", "p0")
+    # NOTE: "fire" resolves to exactly the default FireParams, so it is the unset value (TOML
+    # and --set have no null: ["plbfgs", "fire"] is how one P0 keeps the paper's FIRE), and its
+    # samples are the same tasks as a run without aqs_minimizer (their stores can be shared)
+    mins = {k: (None if v == "fire" else v) for k, v in mins.items()}
     adaptive = {} if not p.get("max_step") else dict(max_step=p["max_step"])
     if adaptive and not all(st <= p["max_step"] <= p["max_strain"] for st in steps.values()):
         raise SystemExit(f"error: max_step ({p['max_step']:g}) must lie between step ({p['step']}) and "
