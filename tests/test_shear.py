@@ -218,6 +218,11 @@ def test_bad_input_is_refused_and_nothing_stored_is_lost(tmp_path):
         shear.cycle(p, -0.1, 1e-4)
     with pytest.raises(TypeError, match="unknown minimiser parameter"):
         shear.aqs(p, 1e-3, 1e-4, tolerance=1e-9)
+    # a parameter of another minimiser: routed to the minimiser, which names its owner
+    with pytest.raises(TypeError, match="'plbfgs_memory' belongs to minimizer='plbfgs'"):
+        shear.aqs(p, 1e-3, 1e-4, plbfgs_memory=20)
+    with pytest.raises(ValueError, match="plbfgs_memory"):
+        shear.aqs(p, 1e-3, 1e-4, minimizer="plbfgs", plbfgs_memory=0)
     raw = random_packing(32, 2, 0.86, seed=3)
     with pytest.raises(ValueError, match="not at mechanical equilibrium"):
         shear.aqs(raw, 1e-3, 1e-4)

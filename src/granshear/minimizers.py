@@ -171,7 +171,9 @@ def resolve_minimizer(minimizer=None, **fire) -> FireParams:
         raise TypeError(f"minimizer must be a FireParams, a min_style string or None, got {type(minimizer).__name__}")
     for k, v in fire.items():
         if k not in type(p).__dataclass_fields__:
-            raise TypeError(f"unknown minimiser parameter {k!r}; known: {sorted(type(p).__dataclass_fields__)}")
+            owner = next((pre.rstrip("_") for pre, c in _PARAM_CLASSES.items() if k in c.__dataclass_fields__), None)
+            hint = f" ({k!r} belongs to minimizer={owner!r})" if owner else ""
+            raise TypeError(f"unknown minimiser parameter {k!r}{hint}; known: {sorted(type(p).__dataclass_fields__)}")
         setattr(p, k, v)
     return p.validate()
 
