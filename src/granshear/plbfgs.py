@@ -11,10 +11,10 @@ network's Gauss-Newton stiffness, which is known before the minimisation starts:
 (n = unit vector of the pair, blocks assembled as the Hessian, `granshear.newton.ContactModel`),
 i.e. the Gauss-Newton Hessian of the pairs that touch *or nearly touch* (gap < grow D) at the
 start, plus a shift that makes it positive definite (translations, rattlers, opened contacts).
-P is factorised (SuperLU, symmetric mode), rebuilt at the current state every ``refresh``
-iterations, and used as the initial inverse Hessian H0 = P^{-1} of L-BFGS (Nocedal & Wright,
-Alg. 7.4, memory ``memory``); a factorisation may be handed on to the next call (``precond``). Including the nearly
-touching pairs is what makes it work: an AQS step of 1e-4 opens and closes contacts whose gaps
+P is factorised (`SOLVERS`: CHOLMOD by default, SuperLU), rebuilt at the current state every
+``refresh`` iterations, and used as the initial inverse Hessian H0 = P^{-1} of L-BFGS (Nocedal &
+Wright, Alg. 7.4, memory ``memory``); a factorisation may be handed on to the next call
+(``precond``). Including the nearly touching pairs is what makes it work: an AQS step of 1e-4 opens and closes contacts whose gaps
 are ~1e-4 D, and a preconditioner of the touching pairs only (grow = 0) stalls (measured,
 N = 256, P0 = 1e-2: no convergence in 5000 iterations), while grow = 1e-3 converges in ~300-1000
 evaluations against FIRE's ~5000-25000 from the same start, at the same minimum
@@ -179,8 +179,9 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 50, mu: 
     iterations) of an earlier call's P (`NewtonOutcome.precond`: e.g. the last AQS step's), used
     instead of a fresh one while its age stays below ``refresh`` (any positive-definite P gives the
     same minimum; only the speed changes). ``solver``: the factorisation of P (`SOLVERS`).
-    ``trace``: a list that gets the mean residual force of every iterate (benchmarks). Returns a `NewtonOutcome` (factorizations = fresh
-    factorisations of P, lam_max = mu k_v, precond = (factorisation, age) for the next call)."""
+    ``trace``: a list that gets the mean residual force of every iterate (benchmarks). Returns a
+    `NewtonOutcome` (factorizations = fresh factorisations of P, lam_max = mu k_v, precond =
+    (factorisation, age) for the next call)."""
     if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 1:
         raise ValueError(f"memory must be an integer >= 1 (L-BFGS pairs kept), got {memory!r}")
     if not (math.isfinite(ftol) and ftol > 0):
@@ -188,8 +189,8 @@ def plbfgs_minimize(model: ContactModel, x0, ftol: float, memory: int = 50, mu: 
     x = np.array(x0, float)
     ev0 = model.evaluations
     if isinstance(refresh, bool) or not isinstance(refresh, (int, np.integer)) or refresh < 0:
-        raise ValueError(f"refresh must be an integer >= 0 (iterations between preconditioner rebuilds), got {refresh!r}")
-
+        raise ValueError(f"refresh must be an integer >= 0 (iterations between preconditioner rebuilds), "
+                         f"got {refresh!r}")
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
 
