@@ -257,11 +257,12 @@ def cmd_run(args):
     p = dict(DEFAULTS, n=args.n, samples=args.samples, phi_g=args.phi_g, p0=args.p0, sweeps=args.sweeps)
     (out / "states").mkdir(parents=True, exist_ok=True)
     pf = out / "params.json"
-    if pf.exists():   # another P0 into the same folder (same states): the record keeps every P0 run
-        old = json.loads(pf.read_text())
+    record = dict(p)
+    if pf.exists():   # another P0 into the same folder (same states): the record (which `analyse`
+        old = json.loads(pf.read_text())   # reads) keeps every P0 run there; this run shears p["p0"] only
         if all(old.get(k) == p[k] for k in p if k != "p0"):
-            p["p0"] = sorted(set(old.get("p0", [])) | set(p["p0"]))
-    pf.write_text(json.dumps(dict(p, phases=PHASES, variants=VARIANTS), indent=1))
+            record["p0"] = sorted(set(old.get("p0", [])) | set(p["p0"]))
+    pf.write_text(json.dumps(dict(record, phases=PHASES, variants=VARIANTS), indent=1))
     client = None
     if args.workers > 0:
         from granshear.ensemble import make_client
