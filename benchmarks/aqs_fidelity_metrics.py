@@ -12,6 +12,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from granshear.analysis.curves import jamming_transitions  # noqa: F401 (moved there; used by the report)
+
 __all__ = ["on_grid", "ensemble_on_grid", "curve_distance_over_sem", "window_edges", "first_below",
            "jamming_transitions", "within", "difference_z", "divergence_strain"]
 
@@ -131,19 +133,6 @@ def first_below(strain, y, threshold: float, start: int = 1) -> float:
     y = np.asarray(y, float)
     k = np.flatnonzero(y[start:] < threshold)
     return float(np.asarray(strain, float)[start + k[0]]) if k.size else math.nan
-
-
-def jamming_transitions(strain, pressure, p_unjam: float = 1e-8) -> tuple:
-    """(unjam strain, re-jam strain) of one curve: the first strain with P < p_unjam, and the
-    first strain after it with P >= p_unjam again (NaN where it does not happen)."""
-    x = np.asarray(strain, float)
-    p = np.asarray(pressure, float)
-    k = np.flatnonzero(p[1:] < p_unjam)
-    if not k.size:
-        return math.nan, math.nan
-    i = 1 + k[0]
-    j = np.flatnonzero(p[i:] >= p_unjam)
-    return float(x[i]), (float(x[i + j[0]]) if j.size else math.nan)
 
 
 def within(x_var: float, x_ref: float, err_ref: float, err_var: float = 0.0) -> Optional[bool]:

@@ -21,9 +21,9 @@ import numpy as np
 
 import aqs_fidelity_metrics as M
 import bench_aqs_fidelity as B
+from granshear.analysis.curves import P_UNJAM  # (the unjamming criterion, P < 1e-8)
 
 OBSERVABLES = ("curve", "pressure", "nu", "eps_peak", "sigma_peak", "eps_b", "unjam")
-P_UNJAM = 1e-8
 PEAK_WINDOW = (0.02, 0.5)  #: strains where a yield peak is looked for (Fig. 3: 0.05-0.25)
 PEAK_FRACTION = 0.8  #: ... and below this fraction of the strain range reached
 

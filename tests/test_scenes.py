@@ -2,6 +2,7 @@
 the argument parsing (presets < --config TOML < --set). The scenes themselves are not run here
 (minutes each); their small presets are run by hand (docs/workflows.md)."""
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -178,6 +179,12 @@ def test_fig3_eps_peak_and_claim():
     v = mod.claim(rows)
     assert "eps_Y falls" in v and "nu is flat" in v and "eps_peak is flat" in v and "sigma_Y rises" in v
     assert "EFT comparison needs nu to vary" in v
+    # a value without an error (its resamples failed) is left out of the weighted slope, by name
+    nan_err = [dict(r, eps_Y_err=math.nan) if r["phi_g"] == 0.64 else r for r in rows]
+    v = mod.claim(nan_err)
+    assert "eps_Y falls with phi_g" in v and "without phi_g = 0.64 (no error)" in v
+    v = mod.claim([dict(r, eps_Y_err=math.nan) if r["phi_g"] > 0.6 else r for r in rows])
+    assert "eps_Y not determined: values with errors at 1 phi_g" in v
     # the EFT line: the power-law EFT's eps_Y falls with nu at r = 0.97 (SM Sec. S2), and the
     # measured d ln eps_Y / d nu of points made from it (any scale) is the EFT's own
     nus = np.array([1.0, 1.5, 2.0])
@@ -204,3 +211,29 @@ def test_fig3_analyse_finished_refuses_a_folder_without_a_run(tmp_path, capsys):
     prepare_out(tmp_path / "run", p)
     with pytest.raises(SystemExit, match="no finished sample"):
         mod.main(["--preset", "small", "--out", str(tmp_path / "run"), "--analyse-finished"])
+
+
+def test_fig3_pressure_columns():
+    """fig3_yielding's pressure columns: P at the largest strain (mean, SEM), the samples that
+    unjam (P < 1e-8) and the medians of their unjamming / re-jamming strains, read off the
+    curves; a sample that never unjams counts in P_end only."""
+    from granshear.analysis import P_UNJAM, jamming_transitions
+
+    mod = load("fig3_yielding")
+    e = np.linspace(0, 0.01, 11)
+    jammed = 1e-2 * (1 + 100 * e)                        # P rises under shear, never unjams
+    unjam = np.where((e > 0.0015) & (e < 0.0055), 1e-12, jammed)   # unjams at 0.002, re-jams at 0.006
+    late = np.where(e > 0.0075, 1e-12, jammed)             # unjams at 0.008, never re-jams
+    assert jamming_transitions(e, unjam) == pytest.approx((0.002, 0.006))
+    assert np.isnan(jamming_transitions(e, late)[1]) and np.isnan(jamming_transitions(e, jammed)[0])
+    # the start state is not an unjamming, however low its P
+    assert np.isnan(jamming_transitions(e, np.r_[1e-12, jammed[1:]])[0])
+    r = mod.pressure_columns([(e, 0 * e, jammed), (e, 0 * e, unjam), (e, 0 * e, late)])
+    ends = np.array([jammed[-1], unjam[-1], late[-1]])
+    assert r["P_end"] == pytest.approx(ends.mean()) and r["P_end_err"] == pytest.approx(ends.std(ddof=1) / np.sqrt(3))
+    assert r["n_unjammed"] == 2 and r["unjam_eps"] == pytest.approx(0.005) and r["rejam_eps"] == pytest.approx(0.006)
+    assert set(mod.PRESSURE_COLUMNS) == set(r)
+    with pytest.raises(ValueError, match="p_unjam"):
+        jamming_transitions(e, jammed, p_unjam=-P_UNJAM)
+    with pytest.raises(ValueError, match="one length"):
+        jamming_transitions(e, jammed[:-1])

@@ -167,6 +167,28 @@ def analyse_group(curves, p):
     return r
 
 
+PRESSURE_COLUMNS = ("P_end", "P_end_err", "n_unjammed", "unjam_eps", "rejam_eps")
+
+
+def pressure_columns(curves) -> dict:
+    """The pressure side of one group of (strain, stress, pressure) curves at constant volume:
+    P at the largest strain (mean, SEM over samples; shear raises it far above P0 near jamming,
+    the paper's dilatancy), the number of samples that unjam (P < `P_UNJAM`) on the way and the
+    medians of their unjamming and re-jamming strains (`jamming_transitions`; NaN where none)."""
+    from granshear.analysis import jamming_transitions
+
+    p_end = np.array([float(np.asarray(c[2], float)[-1]) for c in curves])
+    tr = np.array([jamming_transitions(c[0], c[2]) for c in curves], float).reshape(-1, 2)
+
+    def median(v):
+        v = v[np.isfinite(v)]
+        return float(np.median(v)) if v.size else float("nan")
+
+    return dict(P_end=float(np.mean(p_end)),
+                P_end_err=float(np.std(p_end, ddof=1) / np.sqrt(p_end.size)) if p_end.size > 1 else float("nan"),
+                n_unjammed=int(np.isfinite(tr[:, 0]).sum()), unjam_eps=median(tr[:, 0]), rejam_eps=median(tr[:, 1]))
+
+
 def main(argv=None):
     from granshear.ensemble import run_ensemble
     from granshear.pipeline import sample_task
@@ -217,8 +239,8 @@ def main(argv=None):
     for t in tasks:
         st = Store(out / "samples" / f"{t['key']}.h5", create=False)
         lg = st.read_log("shear")
-        groups.setdefault((t["p0"], t["phi_g"]), []).append((lg["strain"], lg["stress"]))
-    results = {key: analyse_group(c, p) for key, c in groups.items()}
+        groups.setdefault((t["p0"], t["phi_g"]), []).append((lg["strain"], lg["stress"], lg["pressure"]))
+    results = {key: dict(analyse_group([c[:2] for c in cs], p), **pressure_columns(cs)) for key, cs in groups.items()}
     figs = plot(results, p, out)
     rows = []
     for (p0, pg), r in sorted(results.items()):
@@ -231,7 +253,8 @@ def main(argv=None):
                          nu_err=r["nu_err"], eps_Y=r["eps_Y"], eps_Y_err=r["eps_Y_err"], sigma_Y=r["sigma_Y"],
                          sigma_Y_err=r["sigma_Y_err"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"],
                          yield_method=r["yield_method"], error_method=r["error_method"], eps_peak=r["eps_peak"],
-                         eps_peak_err=r["eps_peak_err"], peak_method=r["peak_method"]))
+                         eps_peak_err=r["eps_peak_err"], peak_method=r["peak_method"],
+                         **{k: r[k] for k in PRESSURE_COLUMNS}))
     with open(out / "table.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -244,7 +267,9 @@ def main(argv=None):
          "Errors of nu, eps_Y, sigma_Y: bootstrap over samples (nu: or the fit's standard error if larger; "
          "error_method 'fit': fewer than 3 samples); eps_peak: eps_Y where the fit works, else the largest "
          "point of the average curve (peak_method 'raw max'; cruder, biased up by the noise), bootstrap errors; "
-         "eps_b: mean +- SEM of the single-curve breaking points.",
+         "eps_b: mean +- SEM of the single-curve breaking points. Pressure (constant volume): P_end = mean +- "
+         "SEM of P at the largest strain; n_unjammed = samples that unjam (P < 1e-8) on the way, unjam_eps / "
+         "rejam_eps the medians of their first unjamming and re-jamming strains.",
          [figs[0]]),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
     ])
@@ -262,17 +287,25 @@ def claim(rows) -> str:
         for key in ("nu", "eps_Y", "sigma_Y", "eps_peak", "eps_b"):
             y = np.array([r[key] for r in rs])
             e = np.array([r[f"{key}_err"] for r in rs])
-            ok = np.isfinite(y)
+            # NOTE: an error-weighted slope uses the values that have an error: one whose error
+            # could not be estimated (e.g. the peak fit failing on most bootstrap resamples) has
+            # no weight to give, and is named instead of being given an arbitrary one
+            ok = np.isfinite(y) & np.isfinite(e) & (e > 0)
+            left = [f"{g:g}" for g, yy, ok_ in zip(pg, y, ok) if np.isfinite(yy) and not ok_]
+            note = f", without phi_g = {', '.join(left)} (no error)" if left else ""
+            if key != "eps_b" and any(r.get("error_method") == "fit" for r, ok_ in zip(rs, ok) if ok_):
+                note += ", fit errors (< 3 samples: not the scatter between samples, too small)"
             if ok.sum() < 2:
-                lines.append(f"P0 = {p0:g}: {key} not determined at enough phi_g")
+                lines.append(f"P0 = {p0:g}: {key} not determined: values with errors at {int(ok.sum())} phi_g{note}")
                 continue
-            w = 1.0 / np.where(np.isfinite(e[ok]) & (e[ok] > 0), e[ok], np.nanmax(np.abs(y[ok])) + 1) ** 2
+            w = 1.0 / e[ok] ** 2
             A = np.vstack([pg[ok], np.ones(ok.sum())]).T
             cov = np.linalg.inv(A.T @ (A * w[:, None]))
             slope = (cov @ (A.T @ (w * y[ok])))[0]
             err = math.sqrt(cov[0, 0])
             trend = "rises" if slope > 2 * err else "falls" if slope < -2 * err else "is flat within 2 sigma"
-            lines.append(f"P0 = {p0:g}: {key} {trend} with phi_g (slope {slope:.3g} +- {err:.2g})")
+            lines.append(f"P0 = {p0:g}: {key} {trend} with phi_g (slope {slope:.3g} +- {err:.2g}, "
+                         f"{abs(slope) / err:.1f} sigma{note})")
     lines += eft_trend(rows)
     return "; ".join(lines)
 
@@ -300,17 +333,17 @@ def eft_trend(rows) -> list:
     the relative size of the trend, not eps_Y itself (its strain unit is not the packing's)."""
     lines = []
     for p0 in sorted({r["P0"] for r in rows}):
-        rs = [r for r in rows if r["P0"] == p0 and np.isfinite(r["eps_Y"]) and np.isfinite(r["nu"]) and r["nu"] > 0]
+        rs = [r for r in rows if r["P0"] == p0 and np.isfinite(r["eps_Y"]) and np.isfinite(r["nu"]) and r["nu"] > 0
+              and np.isfinite(r["eps_Y_err"]) and r["eps_Y_err"] > 0]
         if len(rs) < 2:
-            lines.append(f"P0 = {p0:g}: EFT comparison needs eps_Y and nu at >= 2 phi_g")
+            lines.append(f"P0 = {p0:g}: EFT comparison needs eps_Y with an error and nu at >= 2 phi_g")
             continue
         nu = np.array([r["nu"] for r in rs])
         if np.ptp(nu) == 0:
             lines.append(f"P0 = {p0:g}: EFT comparison needs nu to vary with phi_g")
             continue
         y = np.log([r["eps_Y"] for r in rs])
-        e = np.array([r["eps_Y_err"] / r["eps_Y"] if np.isfinite(r["eps_Y_err"]) and r["eps_Y_err"] > 0 else 1.0
-                      for r in rs])
+        e = np.array([r["eps_Y_err"] / r["eps_Y"] for r in rs])
         w = 1 / e ** 2
         A = np.vstack([nu, np.ones_like(nu)]).T
         cov = np.linalg.inv(A.T @ (A * w[:, None]))

@@ -5,8 +5,8 @@ Compute objects follow freud: parameters in the constructor, ``compute(...)`` re
 results are properties that raise "not computed yet" before. See docs/analysis.md.
 """
 from ._base import NotComputedError
-from .curves import (CurveAverage, ExponentXDependence, NonlinearExponent, average_curves,
-                     fit_nonlinear_exponent, nu_vs_x)
+from .curves import (P_UNJAM, CurveAverage, ExponentXDependence, NonlinearExponent, average_curves,
+                     fit_nonlinear_exponent, jamming_transitions, nu_vs_x)
 from .group import GroupAnalysis, analyse_group
 from .edwards import (PAPER_DV2_COEFFICIENTS, PHI_J_POINT, EdwardsEntropy, PowerLawOffsetFit, entropy_vs_stress,
                       fit_power_law_offset)
@@ -18,7 +18,7 @@ from .yielding import (BreakingPoints, DeltaEpsY, YieldPoint, breaking_points, c
                        delta_eps_Y, plot_delta_eps_Y, read_overlay_csv, yield_c_dependence, yield_point)
 
 __all__ = ["NotComputedError", "CurveAverage", "ExponentXDependence", "NonlinearExponent", "average_curves",
-           "fit_nonlinear_exponent", "nu_vs_x", "BreakingPoints", "DeltaEpsY", "YieldPoint", "breaking_points",
+           "fit_nonlinear_exponent", "nu_vs_x", "jamming_transitions", "P_UNJAM", "BreakingPoints", "DeltaEpsY", "YieldPoint", "breaking_points",
            "compare_breaking_points", "delta_eps_Y", "plot_delta_eps_Y", "read_overlay_csv", "yield_c_dependence",
            "yield_point", "EmptyCellError", "RadicalVoronoi", "VolumeFluctuation", "cluster_neighbours",
            "empty_power_cells", "lammps_voronoi_volumes", "voronoi_volumes", "PAPER_DV2_COEFFICIENTS", "PHI_J_POINT",

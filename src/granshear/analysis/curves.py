@@ -9,6 +9,7 @@ stress sigma the paper's -pxy (units k_v / D^(d-1), see `granshear.lammps_runtim
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
@@ -17,7 +18,11 @@ import numpy as np
 from ._base import Compute, as_curve
 
 __all__ = ["CurveAverage", "average_curves", "NonlinearExponent", "fit_nonlinear_exponent",
-           "ExponentXDependence", "nu_vs_x"]
+           "ExponentXDependence", "nu_vs_x", "jamming_transitions", "P_UNJAM"]
+
+#: the unjamming criterion of a constant-volume AQS state near jamming: P below it (k_v = 1e3
+#: units; the quench's jammed states hold P0 >= 1e-2, an unjammed one relaxes to P ~ 1e-9 or less)
+P_UNJAM = 1e-8
 
 
 # ---------------------------------------------------------------------- averaging
@@ -300,3 +305,23 @@ def nu_vs_x(strain, stress, xs=(0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95), eps_min: f
             continue
         nu[i], err[i], npt[i] = f.nu, f.nu_err, f.n_points
     return ExponentXDependence(xs, nu, err, npt, float(eps_min))
+
+
+# ---------------------------------------------------------------------- jamming under shear
+def jamming_transitions(strain, pressure, p_unjam: float = P_UNJAM) -> tuple:
+    """(unjam strain, re-jam strain) of one constant-volume curve: the first strain after the
+    start with P < ``p_unjam``, and the first strain after it with P >= ``p_unjam`` again (NaN
+    where it does not happen). Near jamming (P0 = 1e-2) the first plastic events can unjam a
+    packing; shear then jams it again (dilatancy at constant volume, paper main text)."""
+    if not (np.isfinite(p_unjam) and p_unjam > 0):
+        raise ValueError(f"p_unjam must be a finite pressure > 0, got {p_unjam!r}")
+    x = np.asarray(strain, float)
+    p = np.asarray(pressure, float)
+    if x.shape != p.shape or x.ndim != 1:
+        raise ValueError(f"strain and pressure must be 1-d arrays of one length, got {x.shape} and {p.shape}")
+    k = np.flatnonzero(p[1:] < p_unjam)
+    if not k.size:
+        return math.nan, math.nan
+    i = 1 + k[0]
+    j = np.flatnonzero(p[i:] >= p_unjam)
+    return float(x[i]), (float(x[i + j[0]]) if j.size else math.nan)
