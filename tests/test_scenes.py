@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 WF = Path(__file__).resolve().parents[1] / "workflows"
-SCENES = ["fig4_entropy", "s13_reversibility", "s14_overcompressed", "s15_mechanical_annealing",
+SCENES = ["fig3_yielding", "quickstart", "fig4_entropy", "s13_reversibility", "s14_overcompressed", "s15_mechanical_annealing",
           "s9_contact_angles", "s16_2d"]
 
 
@@ -28,13 +28,14 @@ def test_estimate_only_every_preset(name, capsys, tmp_path):
     mod = load(name)
     assert {"small", "paper"} <= set(mod.PRESETS)
     costs = {}
-    for preset in ("small", "paper"):
+    for preset in sorted(mod.PRESETS):  # every preset a user can name, not only the two ends
         out = tmp_path / preset
         assert mod.main(["--preset", preset, "--estimate-only", "--out", str(out)]) == 0
         text = capsys.readouterr().out
         assert "estimated cost" in text and "core-hours" in text
         assert not out.exists()  # nothing written by an estimate
-        costs[preset] = float(text.split("estimated cost: ")[1].split(" core-hours")[0])
+        cost = text.split("estimated cost: ")[1].split(" core-hours")[0]
+        costs[preset] = float(cost.split("(")[-1]) if "(" in cost else float(cost)  # "~3.1 core-minutes (0.051"
     assert 0 < costs["small"] < costs["paper"]
     assert costs["small"] * 3600 < 3 * 3600  # the small preset is minutes, not hours
     small, paper = mod.PRESETS["small"], mod.PRESETS["paper"]

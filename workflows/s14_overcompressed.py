@@ -13,7 +13,7 @@ Presets (--preset; override with --set KEY=VALUE or --config FILE.toml):
           the fidelity atlas (docs/aqs_fidelity.md) finds d_eps = 2e-3 within one standard error of
           the paper's 1e-4 at P0 = 10 for the curve, nu, eps_peak, sigma_peak and the breaking
           points (N = 128, 12 samples, eps <= 0.2) at 4-6 % of its wall time
-  central: N = 1000, 8 samples each (fig3's central at P0 = 10)
+  central: N = 1000, phi_g = 0.60 ... 0.64, 8 samples each, d_eps = 2e-3 to 0.25 (fig3's central at P0 = 10)
   paper : N = 8000, phi_g = 0.598 ... 0.655, 96 samples per phi_g, d_eps = 1e-4 to 0.5 (Fig. 3's)
 
 Outputs in --out: samples/*.h5, figS14_overcompressed.png, table.csv, summary.json, report.md.
@@ -32,7 +32,20 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fig3_yielding as fig3  # noqa: E402
 
-PRESETS = {k: dict(v, p0=[10.0]) for k, v in fig3.PRESETS.items() if k in ("small", "local", "central", "paper")}
+
+
+def _at_p0(preset: dict, p0: float = 10.0) -> dict:
+    """fig3's preset restricted to one P0: per-P0 lists (``step``, ``aqs_minimizer``: one value per
+    fig3 p0) become that P0's value, so the tasks are exactly fig3's at P0 = ``p0``."""
+    out = dict(preset, p0=[p0])
+    for key in ("step", "aqs_minimizer"):
+        v = preset.get(key)
+        if isinstance(v, (list, tuple)):
+            out[key] = v[list(preset["p0"]).index(p0)]
+    return out
+
+
+PRESETS = {k: _at_p0(v) for k, v in fig3.PRESETS.items() if k in ("small", "local", "central", "paper")}
 tasks_for = fig3.tasks_for  # the same samples as fig3_yielding at P0 = 10
 estimate_core_seconds = fig3.estimate_core_seconds
 
