@@ -18,7 +18,7 @@ def _input_packing(spec: str):
         return Packing.read(path)
     st = Store(path, create=False)
     if not name:
-        raise ValueError(f"--input {spec!r}: name the packing, e.g. {path}:quench/final or {path}:start")
+        raise ValueError(f"--input {spec!r}: name the packing, e.g. {path}:s0/p0 (a quench run s0) or {path}:shear/final")
     return st.read_packing_ref(name)
 
 
