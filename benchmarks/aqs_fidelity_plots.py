@@ -15,13 +15,17 @@ LABELS = {"curve": r"$\bar\sigma(\epsilon)$: distance / SE", "pressure": r"$P(\e
 
 
 def short(r) -> str:
-    s = f"{r['step']:g}"
+    """The variant as the tables name it: step (or the adaptive range), then what differs from
+    the paper's FIRE at tol 1e-11 (tolerance, minimiser, early stop of unjammed states)."""
+    s = f"{r['step']:g}" if r["controller"] == "fixed" else f"adaptive {r['step']:g}-{r['max_step']:g}"
     if r["tol"] != 1e-11:
         s += f" tol {r['tol']:g}"
     if r["minimizer"] != "fire":
         s += f" {r['minimizer']}"
-    if r["controller"] != "fixed":
-        s = f"adaptive {r['step']:g}-{r['max_step']:g}"
+    # (a variant of VARIANTS has "halt"; a result row names the early stop in its variant only)
+    halt = r.get("halt") or str(r.get("variant") or r.get("name") or "").partition("_h")[2]
+    if halt:
+        s += f" halt E/N < {float(halt):g}"
     return s
 
 
@@ -178,7 +182,8 @@ def markdown_table(rows, rec, cost1000=None) -> str:
     for r in sorted(rows, key=lambda r: (r["p0"], r["phi_g"], r["group"] != "main", r["step"], r["tol"],
                                          r["minimizer"])):
         if "seconds_per_strain" not in r:
-            out.append(f"| {r['p0']:g} | {r['phi_g']:g} | {r['variant']} | — | no | {r['samples']} | "
+            name = short(r) if all(k in r for k in ("step", "tol", "minimizer", "controller")) else r["variant"]
+            out.append(f"| {r['p0']:g} | {r['phi_g']:g} | {name} | — | no | {r['samples']} | "
                        + " | ".join(["—"] * 12) + " |")
             continue
         unj = "—" if r["p0"] >= 1 else (_fmt(r["unjam_strain_median"]) + f" ({r['n_unjammed']}/{r['samples']})"
