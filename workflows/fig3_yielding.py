@@ -272,6 +272,9 @@ def main(argv=None):
          "rejam_eps the medians of their first unjamming and re-jamming strains.",
          [figs[0]]),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
+        ("Pressure under shear (constant volume)", "Average P(eps) per group (shaded: SEM); dotted: P0; dashed: "
+         "the unjamming criterion P < 1e-8. Table columns P_end, n_unjammed, unjam_eps, rejam_eps.",
+         [plot_pressure(groups, p, out)]),
     ])
     print(verdict)
     print(f"report: {out / 'report.md'}")
@@ -433,6 +436,39 @@ def plot(results, p, out: Path):
     fig.savefig(f3, dpi=120)
     plt.close(fig)
     return [f1, f2, f3]
+
+
+def plot_pressure(groups, p, out: Path) -> Path:
+    """P(eps) at constant volume, averaged over the samples of each group (log scale; shaded:
+    SEM), one panel per P0: near jamming shear raises P by orders of magnitude from P0 (the
+    dilatancy the paper names), and packings that unjam (P < `P_UNJAM`) show as dips."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from granshear.analysis import P_UNJAM, average_curves
+
+    p0s = sorted({k[0] for k in groups})
+    fig, axes = plt.subplots(1, len(p0s), figsize=(5.5 * len(p0s), 4.2), squeeze=False)
+    for ax, p0 in zip(axes[0], p0s):
+        keys = sorted(k for k in groups if k[0] == p0)
+        for i, k in enumerate(keys):
+            a = average_curves([(c[0], c[2]) for c in groups[k]])
+            c = plt.cm.viridis(i / max(len(keys) - 1, 1))
+            ax.plot(a.strain, a.mean, color=c, label=f"$\\varphi_g$ = {k[1]:g} ({len(groups[k])} samples)")
+            lo = np.maximum(a.mean - np.nan_to_num(a.sem), a.mean * 1e-3)
+            ax.fill_between(a.strain, lo, a.mean + np.nan_to_num(a.sem), color=c, alpha=0.25, lw=0)
+        ax.axhline(p0, color="k", lw=0.5, ls=":")
+        if p0 < 1:
+            ax.axhline(P_UNJAM, color="C3", lw=0.5, ls="--")
+        ax.set(yscale="log", xlabel="strain $\\epsilon$", ylabel="pressure $P$ (units $k_v/D^3$)",
+               title=f"constant volume, $P_0$ = {p0:g} (dotted), N = {p['n']}")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    f = out / "fig3d_pressure_strain.png"
+    fig.savefig(f, dpi=120)
+    plt.close(fig)
+    return f
 
 
 if __name__ == "__main__":
