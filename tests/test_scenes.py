@@ -238,3 +238,11 @@ def test_fig3_pressure_columns():
         jamming_transitions(e, jammed, p_unjam=-P_UNJAM)
     with pytest.raises(ValueError, match="one length"):
         jamming_transitions(e, jammed[:-1])
+
+
+def test_fig3_summary_formatting():
+    """The README table's numbers: value and error to the error's second significant digit."""
+    mod = load("fig3_yielding")
+    assert mod.pm(0.12437, 0.00182) == "0.1244 ± 0.0018"
+    assert mod.pm(14.5834, 0.0752) == "14.583 ± 0.075" and mod.pm(2.0, 1.5) == "2.0 ± 1.5"
+    assert mod.pm(math.nan, 0.1) == "–" and mod.pm(0.12272, math.nan) == "0.123"

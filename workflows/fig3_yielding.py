@@ -167,6 +167,35 @@ def analyse_group(curves, p):
     return r
 
 
+def pm(value, err=None) -> str:
+    """``value ± err`` to the error's second significant digit ("–" for NaN; the value alone to
+    3 digits where the error is missing)."""
+    if value is None or not np.isfinite(value):
+        return "–"
+    if err is None or not np.isfinite(err) or err <= 0:
+        return f"{value:.3g}"
+    digits = max(0, 1 - int(math.floor(math.log10(err))))
+    return f"{value:.{digits}f} ± {err:.{digits}f}"
+
+
+def summary_table(rows) -> list:
+    """The table rows as the README shows them: values with their errors (bootstrap over samples
+    from 3 samples on, else the fits' own, marked "fit"), eps_Y where the paper's peak fit works
+    and the peak of the average curve otherwise (marked "raw max")."""
+    out = []
+    for r in rows:
+        peak = pm(r["eps_peak"], r["eps_peak_err"]) + (" (raw max)" if r["peak_method"] == "raw max" else "")
+        out.append({"P0": f"{r['P0']:g}", "φg": f"{r['phi_g']:g}", "samples": str(r["samples"]),
+                    "errors": "bootstrap" if r["error_method"] == "bootstrap" else "fit",
+                    "τα covered (min)": f"{r['n_tau_min']:.1f}", "φj": pm(r["phi_j"], r["phi_j_err"]),
+                    "ν": pm(r["nu"], r["nu_err"]), "ε_Y (peak fit) or peak": peak,
+                    "σ_Y": pm(r["sigma_Y"], r["sigma_Y_err"]), "ε_b": pm(r["eps_b"], r["eps_b_err"]),
+                    "P at ε_max": pm(r["P_end"], r["P_end_err"]),
+                    "unjam / re-jam ε (samples)": "–" if not r["n_unjammed"] else
+                    f"{pm(r['unjam_eps'])} / {pm(r['rejam_eps'])} ({r['n_unjammed']})"})
+    return out
+
+
 PRESSURE_COLUMNS = ("P_end", "P_end_err", "n_unjammed", "unjam_eps", "rejam_eps")
 
 
@@ -271,6 +300,8 @@ def main(argv=None):
          "SEM of P at the largest strain; n_unjammed = samples that unjam (P < 1e-8) on the way, unjam_eps / "
          "rejam_eps the medians of their first unjamming and re-jamming strains.",
          [figs[0]]),
+        ("Summary", "The table below as the README shows it (errors to two significant digits).", [],
+         summary_table(rows)),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
         ("Pressure under shear (constant volume)", "Average P(eps) per group (shaded: SEM); dotted: P0; dashed: "
          "the unjamming criterion P < 1e-8. Table columns P_end, n_unjammed, unjam_eps, rejam_eps.",
