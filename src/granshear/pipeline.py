@@ -276,12 +276,13 @@ def sample_task(task: dict, path) -> dict:
 # benchmarks/measured_costs.py (results/measured_costs.json) or from the fidelity atlas
 # (benchmarks/results/aqs_fidelity.json, 12 samples per P0 to eps = 0.2):
 #   AQS s/step near jamming (P0 < 1): N = 128 0.21 (atlas, any step 5e-4 ... 2e-3), N = 500 1.4
-#     (fig3 `local`, 2e-3, 0.8-2.0 falling with phi_g), N = 1000 ~15 (the central run, seed 0,
-#     steps of 5e-4, per-sample means at 18:10 UTC: 3.2 s (phi_g = 0.64, finished: never
-#     unjammed, P rises under shear), 5.5 s (0.63, finished: re-jammed after 3 % of its steps),
-#     14.7 s (0.60, to eps = 0.055, 47 % unjammed), 30.6 s (0.62, 13 steps);
-#     the atlas' N = 1000 cost column: 47-84 s per step of 5e-4-2e-3 over eps <= 0.002): unjammed
-#     states are the expensive ones (FIRE needs 2e4-4e5 iterations per step there);
+#     (fig3 `local`, 2e-3, 0.8-2.0 falling with phi_g), N = 1000 5.7 (the central run: the 9
+#     near-jamming samples finished by 2026-12-17 00:30 UTC, whole curves to eps = 0.25 in steps
+#     of 5e-4: 4.9 s per step on average, per-sample means 3.2-6.9 s, i.e. 5.7 s at TABLE_STEP by
+#     STEP_EXPONENT). NOTE: the first figure (~15 s, from the first 13-110 steps of seed 0) was
+#     3x too high: unjammed states are the expensive ones (FIRE needs 2e4-4e5 iterations per step
+#     there, the atlas' N = 1000 cost column 47-84 s per step over eps <= 0.002), but they are
+#     0-10 % of a whole curve's steps (27-38 % of its cost);
 #   AQS s/step over-compressed: N = 128 0.12 (atlas), N = 500 0.20 (fig3 `local`), N = 1000 1.8
 #     (central run, 4 samples to eps = 0.25, 2e-3: 1.5-2.1);
 #   per-step cost ~ step^0.1 (atlas: a 1e-4 step costs 0.73-0.77 of a 2e-3 one, 5e-4 and 1e-3
@@ -292,7 +293,7 @@ def sample_task(task: dict, path) -> dict:
 #   swap MC 3e-7 s per particle-sweep (N = 1000: 0.22-0.41 ms/sweep loaded); a min_tau chain runs
 #     MIN_TAU_SWEEPS_FACTOR x its first chunk (tuning, top-up, the stationarity chunk).
 AQS_SECONDS_PER_STEP = {
-    "near_jamming": {128: 0.21, 500: 1.4, 1000: 15.0},
+    "near_jamming": {128: 0.21, 500: 1.4, 1000: 5.7},
     "over_compressed": {128: 0.12, 500: 0.20, 1000: 1.8},
 }
 QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16, 1000: 1.4}
