@@ -6,8 +6,9 @@ workflow scenes) and every swap-MC preparation (``prep/*.h5``):
   swap MC  : seconds per sweep (tuning included) and sweeps run against the first chunk's
              ``sweeps`` (a min_tau chain tops it up), per phi_g;
   quench   : minimisations and seconds per minimisation;
-  AQS      : seconds per step, split into jammed (P > 1e-8) and unjammed steps, and FIRE
-             iterations per step, per (N, P0, step).
+  AQS      : seconds per step over the finished samples' whole curves (what the cost model is
+             fitted to), and over all samples split into jammed (P > 1e-8) and unjammed steps,
+             and FIRE iterations per step, per (N, P0, step).
 Wall times are per row as stored (the machine's load included: 2 workers on 2 cores here).
 
     python benchmarks/measured_costs.py runs/fig3_central [more run folders]
@@ -92,6 +93,14 @@ def main(argv=None):
             v = np.array([r[k] for r in rs if r.get(k) is not None], float)
             return (float(np.mean(v)), float(np.min(v)), float(np.max(v)), int(len(v))) if len(v) else None
         g = dict(n=n, p0=p0, step=step, samples=len(rs), finished=sum(r["finished"] for r in rs))
+        # NOTE: what a cost model needs is the cost of a whole curve: samples under way are biased
+        # to the steps right after unjamming (the dearest: the first model's 3x overestimate near
+        # jamming came from them), so the finished samples' figures are given apart
+        done = [r for r in rs if r["finished"] and r.get("aqs_steps")]
+        g["aqs_seconds_per_step_finished"] = (
+            (float(sum(r["aqs_wall"] for r in done) / sum(r["aqs_steps"] for r in done)),
+             float(min(r["aqs_seconds_per_step"] for r in done)), float(max(r["aqs_seconds_per_step"] for r in done)),
+             len(done)) if done else None)
         for k in ("quench_minimizations", "quench_seconds_per_minimization", "aqs_seconds_per_step",
                   "aqs_seconds_per_step_jammed", "aqs_seconds_per_step_unjammed", "aqs_unjammed_fraction",
                   "aqs_iterations_per_step", "aqs_seconds_per_iteration", "aqs_strain"):
@@ -100,7 +109,8 @@ def main(argv=None):
         fmt = lambda c: "-" if c is None else f"{c[0]:.3g} [{c[1]:.3g}, {c[2]:.3g}] (n={c[3]})"  # noqa: E731
         print(f"N = {n}, P0 = {p0:g}, step = {step:g}: {len(rs)} samples ({g['finished']} finished); quench "
               f"{fmt(g['quench_minimizations'])} minimisations x {fmt(g['quench_seconds_per_minimization'])} s; "
-              f"AQS {fmt(g['aqs_seconds_per_step'])} s/step (jammed {fmt(g['aqs_seconds_per_step_jammed'])}, "
+              f"AQS, finished samples' whole curves {fmt(g['aqs_seconds_per_step_finished'])} s/step; all samples "
+              f"{fmt(g['aqs_seconds_per_step'])} s/step (jammed {fmt(g['aqs_seconds_per_step_jammed'])}, "
               f"unjammed {fmt(g['aqs_seconds_per_step_unjammed'])}, unjammed fraction "
               f"{fmt(g['aqs_unjammed_fraction'])}), strain reached {fmt(g['aqs_strain'])}")
     for pg in sorted({p["phi_g"] for p in preps}):
