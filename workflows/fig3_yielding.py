@@ -349,15 +349,20 @@ def claim(rows) -> str:
 EFT_POISSON = 0.97
 
 
-def eft_eps_Y(nu, poisson=EFT_POISSON):
-    """The power-law EFT's breaking strain eps_Y(nu) at Poisson ratio ``poisson`` (theory.eft,
-    closed form of SM Sec. S2); nan where nu is not finite or positive."""
+def eft_eps_Y(nu, poisson=EFT_POISSON, key: str = "eps_Y"):
+    """The power-law EFT's breaking strain eps_Y(nu) (``key`` = "sigma_Y": its breaking stress,
+    in units of its G0) at Poisson ratio ``poisson`` (theory.eft, closed form of SM Sec. S2); nan
+    where nu is not finite or positive."""
     from theory.eft import PowerLawEFT
 
     out = []
     for x in np.atleast_1d(nu):
-        out.append(PowerLawEFT.from_observables(float(x), poisson).breaking_point().eps_Y
-                   if np.isfinite(x) and x > 0 else np.nan)
+        if np.isfinite(x) and x > 0:
+            m = PowerLawEFT.from_observables(float(x), poisson)
+            bp = m.breaking_point()
+            out.append(bp.eps_Y if key == "eps_Y" else bp.sigma_Y / m.G0)
+        else:
+            out.append(np.nan)
     return np.array(out)
 
 
@@ -428,18 +433,30 @@ def plot(results, p, out: Path):
         for a, key, lab in ((ax[0], "eps_Y", "$\\epsilon_Y$"), (ax[1], "sigma_Y", "$\\sigma_Y$")):
             y = np.array([results[k][key] for k in keys])
             ye = np.array([results[k][f"{key}_err"] for k in keys])
-            a.errorbar(nu, y, xerr=nue, yerr=ye, fmt="o-", color=f"C{j}", label=f"$P_0$ = {p0:g}")
+            a.errorbar(nu, y, xerr=nue, yerr=ye, fmt="o-", color=f"C{j}", label=f"$P_0$ = {p0:g} (peak fit)")
+            for k, x, yy in zip(keys, nu, y):
+                if np.isfinite(x) and np.isfinite(yy):
+                    a.annotate(f"{k[1]:g}", (x, yy), fontsize=7, xytext=(3, 3), textcoords="offset points")
+            if key == "eps_Y":  # where the peak fit fails: the maximum of the average curve (cruder)
+                raw = np.array([results[k]["eps_peak"] if results[k].get("peak_method") == "raw max" else np.nan
+                                for k in keys])
+                if np.isfinite(raw).any():
+                    a.plot(nu, raw, "o", mfc="none", color=f"C{j}", label=f"$P_0$ = {p0:g}, max of $\\bar\\sigma$")
+                    for k, x, yy in zip(keys, nu, raw):
+                        if np.isfinite(x) and np.isfinite(yy):
+                            a.annotate(f"{k[1]:g}", (x, yy), fontsize=7, xytext=(3, 3), textcoords="offset points")
             a.set(xlabel="$\\nu$", ylabel=lab)
             ok = np.isfinite(nu) & (nu > 0) & np.isfinite(y)
-            if key == "eps_Y" and ok.sum() >= 2:
-                # the EFT's shape eps_Y(nu) at r ~ 1, scaled to these points (its strain unit is not the
-                # packing's): the sign and relative size of the trend are the prediction
+            if ok.sum() >= 2:
+                # the EFT's shape eps_Y(nu) / sigma_Y(nu) at r ~ 1, scaled to these points (its units
+                # are not the packing's): the sign and relative size of the trend are the prediction
                 grid = np.linspace(nu[ok].min(), nu[ok].max(), 40)
-                f = eft_eps_Y(grid)
-                scale = np.sum(y[ok] * eft_eps_Y(nu[ok])) / np.sum(eft_eps_Y(nu[ok]) ** 2)
+                f, fo = eft_eps_Y(grid, key=key), eft_eps_Y(nu[ok], key=key)
+                scale = np.sum(y[ok] * fo) / np.sum(fo ** 2)
                 a.plot(grid, scale * f, ":", color=f"C{j}", lw=1.5,
                        label=f"EFT $\\mathfrak{{r}}$ = {EFT_POISSON:g} (shape; x{scale:.2g})")
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=7)
+    ax[1].legend(fontsize=7)
     fig.tight_layout()
     f2 = out / "fig3b_yield_vs_nu.png"
     fig.savefig(f2, dpi=120)
