@@ -292,3 +292,40 @@ def test_per_item_parameters_take_one_number_or_one_per_item():
                        ("sweeps=[1, 2.5, 3, 4]", "sweeps"), ("sweeps=[1, 2]", "one value per phi_g")):
         with pytest.raises(SystemExit, match=match):
             fig3.main(["--preset", "local" if "sweeps" in bad else "central", "--set", bad, "--estimate-only"])
+
+
+def test_status_of_a_run_folder(tmp_path, capsys):
+    """`granshear status` (granshear.runstatus): a finished sample reads "finished" at its full
+    strain; a shear under way reads its strain, its steps and the remaining time as (max_strain -
+    strain) / step x its recent seconds per step; the planned count comes from params.json; a
+    folder without samples/ is refused by name. Nothing is written."""
+    from granshear.cli import main as cli
+    from granshear.runstatus import run_status
+    from granshear.shear import aqs
+
+    base = dict(n=32, d=3, phi_g=0.50, sweeps=400, seed=1, max_strain=0.004, step=2e-3, dphi0=1e-3, dphi_min=1e-5,
+                dphi_p=1e-3)
+    out = tmp_path / "run"
+    (out / "samples").mkdir(parents=True)
+    (out / "params.json").write_text(json.dumps({"params": dict(base, samples=2, phi_g=[0.5], p0=[1e-2, 10.0])}))
+    sample_task(dict(base, key="a"), out / "samples" / "a.h5")
+    done = Store(out / "samples" / "a.h5", create=False)
+    p0 = done.read_run_packing("quench", "p0")
+    busy = Store(out / "samples" / "b.h5")
+    busy.create_run("sample", "sample", dict(base, max_strain=0.01))
+    aqs(p0, 0.004, 2e-3, store=busy, run="shear")
+    before = {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")}
+    s = run_status(out)
+    a, b = s["rows"]
+    assert a["stage"] == "finished" and a["strain"] == pytest.approx(0.004) and a["remaining_hours"] == 0
+    assert b["stage"] == "shear" and b["strain"] == pytest.approx(0.004) and b["steps"] == 2
+    w = Store(out / "samples" / "b.h5", create=False).read_log("shear")["wall_time"][1:]
+    assert b["recent_seconds_per_step"] == pytest.approx(np.mean(w))
+    assert b["remaining_hours"] == pytest.approx((0.01 - 0.004) / 2e-3 * np.mean(w) / 3600)
+    assert (s["planned"], s["finished"], s["under_way"]) == (4, 1, 1)
+    assert cli(["status", str(out)]) in (0, None)
+    text = capsys.readouterr().out
+    assert "1 finished of 4 planned, 1 under way" in text and "2 not started" in text
+    assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")} == before
+    with pytest.raises(FileNotFoundError, match="no samples/"):
+        run_status(tmp_path)

@@ -156,6 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("out")
     r.set_defaults(func=cmd_restore)
 
+    t = sub.add_parser("status", help="how far a run folder of a scene has got: per sample its stage, strain "
+                                      "and cost so far (granshear.runstatus; reads only)")
+    t.add_argument("out", help="the run folder (with params.json, samples/)")
+    t.add_argument("--json", action="store_true", help="print the status as JSON")
+    t.set_defaults(func=cmd_status)
+
     for mod in _PLUGINS:
         try:
             m = importlib.import_module(mod)
@@ -174,6 +180,13 @@ def cmd_archive(args):
     done = sum(r["finished"] for r in rows if r["folder"] == "samples")
     size = sum(r["bytes"] for r in rows)
     print(f"{args.dest}: {len(rows)} stores ({done} finished samples), {size / 1e6:.1f} MB; MANIFEST.json written")
+
+
+def cmd_status(args):
+    from .runstatus import format_status, run_status
+
+    s = run_status(args.out)
+    print(json.dumps(s, indent=1) if args.json else format_status(s))
 
 
 def cmd_restore(args):
