@@ -17,8 +17,10 @@ granshear does not ship: give them with --set sconf_table=PATH --set phij_table=
 see docs/analysis.md) and the route is added to the report; otherwise it is skipped.
 
 Presets (--preset; override any key with --set KEY=VALUE or --config FILE.toml):
-  small : N = 64, 3 phi_g x 6 samples, d_eps = 5e-3 to 0.1, snapshots every 0.02, coarse
-          decompression steps (x20 the paper's), clusters n = 2..24 -- shows the pipeline
+  small : N = 64, 3 phi_g x 6 samples, d_eps = 2e-3 to 0.1 (the coarsest step the fidelity atlas,
+          docs/aqs_fidelity.md, finds within one standard error of the paper's 1e-4 for the
+          average curve and P(eps) at both P0), snapshots every 0.02, coarse decompression steps
+          (x20 the paper's), clusters n = 2..24 -- shows the pipeline
   paper : N = 8000, 6 phi_g x 96 samples, d_eps = 1e-4 to 0.2, snapshots every 0.02, the paper's
           decompression schedule, clusters n = 100..3000 (linear for n >= 1500): a cluster job
 
@@ -40,7 +42,7 @@ import numpy as np
 PAPER_DEC = [1e-4, 2.5e-5, 5e-6, 1e-6]  # SM S6 decompression steps for P >= 1, >= 0.3, >= 0.03, below
 
 PRESETS = {
-    "small": dict(n=64, d=3, phi_g=[0.55, 0.60, 0.62], p0=1e-2, samples=6, sweeps=2000, max_strain=0.1, step=5e-3,
+    "small": dict(n=64, d=3, phi_g=[0.55, 0.60, 0.62], p0=1e-2, samples=6, sweeps=2000, max_strain=0.1, step=2e-3,
                   snap_every=0.02, dec_steps=[2e-3, 5e-4, 1e-4, 2e-5], ns=[2, 4, 6, 8, 10, 12, 16, 20, 24],
                   n_fit_min=8, phi_r=0.655, eps_min=1e-2, x=0.9, dphi0=1e-3, dphi_min=1e-5, dphi_p=1e-4, tol=1e-11,
                   sconf_table="", phij_table=""),
