@@ -349,12 +349,14 @@ def claim(rows) -> str:
 EFT_POISSON = 0.97
 
 
-def eft_eps_Y(nu, poisson=EFT_POISSON, key: str = "eps_Y"):
-    """The power-law EFT's breaking strain eps_Y(nu) (``key`` = "sigma_Y": its breaking stress,
-    in units of its G0) at Poisson ratio ``poisson`` (theory.eft, closed form of SM Sec. S2); nan
-    where nu is not finite or positive."""
+def eft_breaking(nu, key: str = "eps_Y", poisson=EFT_POISSON):
+    """The power-law EFT's breaking point at exponent(s) ``nu`` and Poisson ratio ``poisson``
+    (theory.eft, closed form of SM Sec. S2): ``key`` "eps_Y" (its strain) or "sigma_Y" (its
+    stress in units of its G0); nan where nu is not finite or positive."""
     from theory.eft import PowerLawEFT
 
+    if key not in ("eps_Y", "sigma_Y"):
+        raise ValueError(f"key must be 'eps_Y' or 'sigma_Y', got {key!r}")
     out = []
     for x in np.atleast_1d(nu):
         if np.isfinite(x) and x > 0:
@@ -364,6 +366,11 @@ def eft_eps_Y(nu, poisson=EFT_POISSON, key: str = "eps_Y"):
         else:
             out.append(np.nan)
     return np.array(out)
+
+
+def eft_eps_Y(nu, poisson=EFT_POISSON):
+    """The power-law EFT's breaking strain eps_Y(nu) (`eft_breaking`)."""
+    return eft_breaking(nu, "eps_Y", poisson)
 
 
 def eft_trend(rows) -> list:
@@ -451,7 +458,7 @@ def plot(results, p, out: Path):
                 # the EFT's shape eps_Y(nu) / sigma_Y(nu) at r ~ 1, scaled to these points (its units
                 # are not the packing's): the sign and relative size of the trend are the prediction
                 grid = np.linspace(nu[ok].min(), nu[ok].max(), 40)
-                f, fo = eft_eps_Y(grid, key=key), eft_eps_Y(nu[ok], key=key)
+                f, fo = eft_breaking(grid, key), eft_breaking(nu[ok], key)
                 scale = np.sum(y[ok] * fo) / np.sum(fo ** 2)
                 a.plot(grid, scale * f, ":", color=f"C{j}", lw=1.5,
                        label=f"EFT $\\mathfrak{{r}}$ = {EFT_POISSON:g} (shape; x{scale:.2g})")
