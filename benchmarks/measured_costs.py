@@ -23,10 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from granshear.analysis.curves import P_UNJAM
 from granshear.store import Store
 
 ROOT = Path(__file__).resolve().parent
-UNJAMMED_P = 1e-8
+UNJAMMED_P = P_UNJAM  # (granshear.analysis.curves: P < 1e-8)
 
 
 def _swapmc(st: Store):
