@@ -246,3 +246,25 @@ def test_fig3_summary_formatting():
     assert mod.pm(0.12437, 0.00182) == "0.1244 ± 0.0018"
     assert mod.pm(14.5834, 0.0752) == "14.583 ± 0.075" and mod.pm(2.0, 1.5) == "2.0 ± 1.5"
     assert mod.pm(math.nan, 0.1) == "–" and mod.pm(0.12272, math.nan) == "0.123"
+
+
+def test_fig3_nu_window_scan_sees_a_late_rejamming():
+    """nu against the start of the fit window: on power-law curves sigma = a eps^nu (up to a drop
+    at eps = 0.25) every window gives nu; when one curve of three is zero (unjammed) until
+    eps = 0.02 and then rises as (eps - 0.02)^nu, the paper's window from 0.01 is biased up by
+    that rise (the offset raises the log-slope by eps / (eps - 0.02)) and the bias falls as the
+    window opens later."""
+    mod = load("fig3_yielding")
+    p = dict(mod.PRESETS["small"], eps_min=0.01, x=0.9, c=0.98)
+    e = np.linspace(0, 0.3, 601)
+    peak = np.where(e <= 0.25, 1.0, np.clip(1 - 20 * (e - 0.25), 0.2, 1))   # pure power law, then a drop
+    rng = np.random.default_rng(1)
+    pure = [(e, 3.0 * e**1.8 * peak * (1 + 0.001 * rng.standard_normal(e.size))) for _ in range(3)]
+    r = mod.nu_window_scan(pure, p)
+    for em in mod.NU_WINDOW_STARTS:
+        assert r[f"nu_from{em:g}"] == pytest.approx(1.8, abs=0.05)
+    late = [pure[0], pure[1], (e, 3.0 * np.clip(e - 0.02, 0, None) ** 1.8 * peak)]
+    early = mod.analyse_group(late, p)["nu"]
+    r = mod.nu_window_scan(late, p)
+    biased = [early] + [r[f"nu_from{em:g}"] for em in mod.NU_WINDOW_STARTS]
+    assert early > 1.8 + 0.1 and all(b > 1.8 for b in biased) and np.all(np.diff(biased) < 0)

@@ -167,6 +167,26 @@ def analyse_group(curves, p):
     return r
 
 
+#: starts of the nu fit window scanned beside the paper's eps_min (analysis only, not a run
+#: parameter, so stored runs are unchanged). Near jamming at N <= 1000 many packings unjam in the
+#: first steps and re-jam at eps ~ 0.004-0.03 (README, central run): a window opening before that
+#: fits the re-jamming rise of those curves as well as the hardening.
+NU_WINDOW_STARTS = (0.02, 0.03, 0.05)
+
+
+def nu_window_scan(curves, p) -> dict:
+    """nu of the average curve (bootstrap errors) with the fit window opening at each of
+    `NU_WINDOW_STARTS` instead of ``p['eps_min']`` (closing as the paper's, sigma < x sigma_max):
+    keys ``nu_from<eps>``, ``nu_from<eps>_err``; NaN where the window is too short."""
+    from granshear.analysis import analyse_group as analyse
+
+    out = {}
+    for em in NU_WINDOW_STARTS:
+        r = analyse(curves, eps_min=em, x=p["x"], c=p["c"]).as_dict()
+        out[f"nu_from{em:g}"], out[f"nu_from{em:g}_err"] = r["nu"], r["nu_err"]
+    return out
+
+
 def pm(value, err=None) -> str:
     """``value ± err`` to the error's second significant digit ("–" for NaN; the value alone to
     3 digits where the error is missing)."""
@@ -188,7 +208,9 @@ def summary_table(rows) -> list:
         out.append({"P0": f"{r['P0']:g}", "φg": f"{r['phi_g']:g}", "samples": str(r["samples"]),
                     "errors": "bootstrap" if r["error_method"] == "bootstrap" else "fit",
                     "τα covered (min)": f"{r['n_tau_min']:.1f}", "φj": pm(r["phi_j"], r["phi_j_err"]),
-                    "ν": pm(r["nu"], r["nu_err"]), "ε_Y (peak fit) or peak": peak,
+                    "ν": pm(r["nu"], r["nu_err"]),
+                    "ν (ε ≥ 0.03)": pm(r.get("nu_from0.03", math.nan), r.get("nu_from0.03_err", math.nan)),
+                    "ε_Y (peak fit) or peak": peak,
                     "σ_Y": pm(r["sigma_Y"], r["sigma_Y_err"]), "ε_b": pm(r["eps_b"], r["eps_b_err"]),
                     "P at ε_max": pm(r["P_end"], r["P_end_err"]),
                     "unjam / re-jam ε (samples)": "–" if not r["n_unjammed"] else
@@ -269,7 +291,8 @@ def main(argv=None):
         st = Store(out / "samples" / f"{t['key']}.h5", create=False)
         lg = st.read_log("shear")
         groups.setdefault((t["p0"], t["phi_g"]), []).append((lg["strain"], lg["stress"], lg["pressure"]))
-    results = {key: dict(analyse_group([c[:2] for c in cs], p), **pressure_columns(cs)) for key, cs in groups.items()}
+    results = {key: dict(analyse_group([c[:2] for c in cs], p), **pressure_columns(cs),
+                         **nu_window_scan([c[:2] for c in cs], p)) for key, cs in groups.items()}
     figs = plot(results, p, out)
     rows = []
     for (p0, pg), r in sorted(results.items()):
@@ -283,7 +306,8 @@ def main(argv=None):
                          sigma_Y_err=r["sigma_Y_err"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"],
                          yield_method=r["yield_method"], error_method=r["error_method"], eps_peak=r["eps_peak"],
                          eps_peak_err=r["eps_peak_err"], peak_method=r["peak_method"],
-                         **{k: r[k] for k in PRESSURE_COLUMNS}))
+                         **{k: r[k] for k in PRESSURE_COLUMNS},
+                         **{k: r[k] for k in r if k.startswith("nu_from")}))
     with open(out / "table.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -303,6 +327,11 @@ def main(argv=None):
         ("Summary", "The table below as the README shows it (errors to two significant digits).", [],
          summary_table(rows)),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
+        ("nu against the start of its fit window", "nu of the average curve (bootstrap errors) with the fit "
+         f"window opening at eps = {p['eps_min']:g} (the paper's) and at {', '.join(f'{e:g}' for e in NU_WINDOW_STARTS)}"
+         " (closing at sigma < x sigma_max as the paper's): near jamming, curves that unjam and re-jam put their "
+         "re-jamming rise into an early window. Columns nu_from<eps> of the table; their slopes are in the verdict.",
+         [plot_nu_window(results, p, out)]),
         ("Pressure under shear (constant volume)", "Average P(eps) per group (shaded: SEM); dotted: P0; dashed: "
          "the unjamming criterion P < 1e-8. Table columns P_end, n_unjammed, unjam_eps, rejam_eps.",
          [plot_pressure(groups, p, out)]),
@@ -318,7 +347,8 @@ def claim(rows) -> str:
     for p0 in sorted({r["P0"] for r in rows}):
         rs = sorted([r for r in rows if r["P0"] == p0], key=lambda r: r["phi_g"])
         pg = np.array([r["phi_g"] for r in rs])
-        for key in ("nu", "eps_Y", "sigma_Y", "eps_peak", "eps_b"):
+        scan = [k for k in rs[0] if k.startswith("nu_from") and not k.endswith("_err")]
+        for key in ("nu", *scan, "eps_Y", "sigma_Y", "eps_peak", "eps_b"):
             y = np.array([r[key] for r in rs])
             e = np.array([r[f"{key}_err"] for r in rs])
             # NOTE: an error-weighted slope uses the values that have an error: one whose error
@@ -491,6 +521,33 @@ def plot(results, p, out: Path):
     fig.savefig(f3, dpi=120)
     plt.close(fig)
     return [f1, f2, f3]
+
+
+def plot_nu_window(results, p, out: Path) -> Path:
+    """nu against phi_g for each start of the fit window (`nu_window_scan`), one panel per P0."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p0s = sorted({k[0] for k in results})
+    fig, axes = plt.subplots(1, len(p0s), figsize=(5.2 * len(p0s), 4), squeeze=False)
+    starts = [(p["eps_min"], "nu"), *((e, f"nu_from{e:g}") for e in NU_WINDOW_STARTS)]
+    for ax, p0 in zip(axes[0], p0s):
+        keys = sorted(k for k in results if k[0] == p0)
+        for i, (e, col) in enumerate(starts):
+            pg = np.array([k[1] for k in keys]) + (i - 1.5) * 1e-3  # (offsets: error bars apart)
+            ax.errorbar(pg, [results[k][col] for k in keys], yerr=[results[k][f"{col}_err"] for k in keys],
+                        fmt="o-", ms=4, capsize=2, label=f"window from $\\epsilon$ = {e:g}"
+                        + (" (paper)" if col == "nu" else ""))
+        ax.axhline(1, color="k", lw=0.5, ls=":")
+        ax.set(xlabel="$\\varphi_g$", ylabel="$\\nu$ of the average curve", title=f"$P_0$ = {p0:g}, N = {p['n']}")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    f = out / "fig3e_nu_fit_window.png"
+    fig.savefig(f, dpi=120)
+    plt.close(fig)
+    return f
 
 
 def plot_pressure(groups, p, out: Path) -> Path:
