@@ -296,7 +296,7 @@ def test_per_item_parameters_take_one_number_or_one_per_item():
 
 def test_status_of_a_run_folder(tmp_path, capsys):
     """`granshear status` (granshear.runstatus): a finished sample reads "finished" at its full
-    strain; a shear under way reads its strain, its steps and the remaining time as (max_strain -
+    strain; one whose swap MC is done reads "quench" (a quench is stored when it ends); a shear under way reads its strain, its steps and the remaining time as (max_strain -
     strain) / step x its recent seconds per step; the planned count comes from params.json; a
     folder without samples/ is refused by name. Nothing is written."""
     from granshear.cli import main as cli
@@ -314,18 +314,23 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     busy = Store(out / "samples" / "b.h5")
     busy.create_run("sample", "sample", dict(base, max_strain=0.01))
     aqs(p0, 0.004, 2e-3, store=busy, run="shear")
+    quenching = Store(out / "samples" / "c.h5")   # swap MC done, quench under way (stored when it ends)
+    quenching.create_run("sample", "sample", dict(base))
+    for name in (r for r in done.runs() if r.startswith("swapmc")):
+        quenching.copy_run_from(done, name)
     before = {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")}
     s = run_status(out)
-    a, b = s["rows"]
+    a, b, c = s["rows"]
+    assert c["stage"] == "quench" and "strain" not in c
     assert a["stage"] == "finished" and a["strain"] == pytest.approx(0.004) and a["remaining_hours"] == 0
     assert b["stage"] == "shear" and b["strain"] == pytest.approx(0.004) and b["steps"] == 2
     w = Store(out / "samples" / "b.h5", create=False).read_log("shear")["wall_time"][1:]
     assert b["recent_seconds_per_step"] == pytest.approx(np.mean(w))
     assert b["remaining_hours"] == pytest.approx((0.01 - 0.004) / 2e-3 * np.mean(w) / 3600)
-    assert (s["planned"], s["finished"], s["under_way"]) == (4, 1, 1)
+    assert (s["planned"], s["finished"], s["under_way"]) == (4, 1, 2)
     assert cli(["status", str(out)]) in (0, None)
     text = capsys.readouterr().out
-    assert "1 finished of 4 planned, 1 under way" in text and "2 not started" in text
+    assert "1 finished of 4 planned, 2 under way" in text and "1 not started" in text
     assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")} == before
     with pytest.raises(FileNotFoundError, match="no samples/"):
         run_status(tmp_path)

@@ -22,8 +22,8 @@ RECENT_STEPS = 20
 
 
 def sample_status(path, recent: int = RECENT_STEPS) -> dict:
-    """The state of one sample store: ``stage`` ("finished", "shear", "quench", "swap MC" or
-    "created"), and for a shear its ``strain``, ``max_strain``, ``steps``, ``aqs_hours`` (wall so
+    """The state of one sample store: ``stage`` ("finished", "shear", "quench" (also while it
+    runs: a quench is stored when it ends), "swap MC" or "created"), and for a shear its ``strain``, ``max_strain``, ``steps``, ``aqs_hours`` (wall so
     far), ``recent_seconds_per_step``, ``unjammed_now`` (last P < 1e-8) and ``remaining_hours``."""
     from .analysis.curves import P_UNJAM
     from .store import Store
@@ -34,6 +34,8 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     params = st.run_attrs("sample").get("params", {}) if "sample" in runs else {}
     if any(r.startswith("swapmc") for r in runs):
         d["stage"] = "swap MC"
+        if "swapmc" in runs and st.run_attrs("swapmc").get("complete"):
+            d["stage"] = "quench"  # (a quench is stored when it ends: under way once swap MC is done)
     if "quench" in runs:
         d["stage"] = "quench"
     if "shear" in runs:
