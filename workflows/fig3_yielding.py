@@ -19,8 +19,8 @@ Presets (--preset; override any key with --set KEY=VALUE or --config FILE.toml):
   paper : N = 8000, 96 samples per phi_g, d_eps = 1e-4 (the paper's Fig. 3): a cluster job
 
 Outputs in --out: prep/*.h5 (one swap-MC preparation per (phi_g, seed)), samples/*.h5 (one store per sample), fig3a_stress_strain.png,
-fig3b_yield_vs_nu.png, fig3c_delta_eps_Y.png, figS7_nu_vs_x.png, figS8_c_dependence.png,
-table.csv, summary.json, report.md.
+fig3b_yield_vs_nu.png, fig3c_delta_eps_Y.png, fig3d_pressure_strain.png, fig3e_nu_fit_window.png,
+figS7_nu_vs_x.png, figS8_c_dependence.png, table.csv, summary.json, report.md.
 """
 from __future__ import annotations
 
@@ -327,6 +327,10 @@ def main(argv=None):
         ("Summary", "The table below as the README shows it (errors to two significant digits).", [],
          summary_table(rows)),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
+        ("Fig. S7 and S8", "S7: the average curves on log-log axes with their fits, and nu against the window's "
+         f"closing x (sigma < x sigma_max; the paper's x = {p['x']:g}). S8: Delta eps_Y for c = "
+         f"{', '.join(f'{c:g}' for c in S8_C)} (a c whose peak fit fails on a group's curve leaves that point out).",
+         plot_s7_s8(results, p, out)),
         ("nu against the start of its fit window", "nu of the average curve (bootstrap errors) with the fit "
          f"window opening at eps = {p['eps_min']:g} (the paper's) and at {', '.join(f'{e:g}' for e in NU_WINDOW_STARTS)}"
          " (closing at sigma < x sigma_max as the paper's): near jamming, curves that unjam and re-jam put their "
@@ -521,6 +525,75 @@ def plot(results, p, out: Path):
     fig.savefig(f3, dpi=120)
     plt.close(fig)
     return [f1, f2, f3]
+
+
+#: the c values of Fig. S8 (sigma_Y = c sigma_max) and the x values of Fig. S7's inset
+S8_C = (1.0, 0.98, 0.9, 0.8)
+S7_X = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95)
+
+
+def plot_s7_s8(results, p, out: Path) -> list:
+    """Fig. S7: the average curves of every group on log-log axes with their fits sigma ~ eps^nu
+    (window eps >= eps_min, sigma < x sigma_max), inset-like right panel nu(x) (`nu_vs_x`), per
+    P0. Fig. S8: Delta eps_Y(Delta phi_g-hat) for c = 1, 0.98, 0.9, 0.8 (`yield_point` of each
+    average curve; a c whose peak fit fails is left out of that line)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from granshear.analysis import delta_eps_Y, nu_vs_x, yield_point
+
+    p0s = sorted({k[0] for k in results})
+    fig, axes = plt.subplots(2, len(p0s), figsize=(5.2 * len(p0s), 8), squeeze=False)
+    for j, p0 in enumerate(p0s):
+        keys = sorted(k for k in results if k[0] == p0)
+        top, bot = axes[0, j], axes[1, j]
+        for i, k in enumerate(keys):
+            r = results[k]
+            col = plt.cm.viridis(i / max(len(keys) - 1, 1))
+            e, sgm = np.asarray(r["strain"]), np.asarray(r["stress"])
+            pos = (e > 0) & (sgm > 0)
+            top.loglog(e[pos], sgm[pos], color=col, label=f"$\\varphi_g$ = {k[1]:g}, $\\nu$ = {r['nu']:.2f}")
+            if r.get("fit") is not None:
+                lo, hi = r["fit"].eps_window
+                xx = np.geomspace(lo, hi, 30)
+                top.loglog(xx, r["fit"].predict(xx), "--", color="k", lw=0.8)
+            dep = nu_vs_x(e, sgm, xs=S7_X, eps_min=p["eps_min"])
+            bot.errorbar(dep.x, dep.nu, yerr=dep.nu_err, fmt="o-", color=col, ms=4, capsize=2,
+                         label=f"$\\varphi_g$ = {k[1]:g}")
+        top.set(xlabel="strain $\\epsilon$", ylabel="$\\sigma$", title=f"Fig. S7: $P_0$ = {p0:g}, N = {p['n']} "
+                f"(fits: $\\epsilon \\geq$ {p['eps_min']:g}, $\\sigma < {p['x']:g}\\,\\sigma_{{max}}$)")
+        bot.set(xlabel="$x$ (window closes at $\\sigma < x\\,\\sigma_{max}$)", ylabel="$\\nu$ (fit error)")
+        top.legend(fontsize=7)
+        bot.legend(fontsize=7)
+    fig.tight_layout()
+    f7 = out / "figS7_nu_vs_x.png"
+    fig.savefig(f7, dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5.8, 4.2))
+    for j, p0 in enumerate(p0s):
+        keys = sorted(k for k in results if k[0] == p0)
+        for m, c in enumerate(S8_C):
+            pg, ey = [], []
+            for k in keys:
+                try:
+                    ey.append(yield_point(results[k]["strain"], results[k]["stress"], c=c, n_boot=0).eps_Y)
+                except ValueError:   # no peak / noise: this c has no yield point for that group
+                    continue
+                pg.append(k[1])
+            if len(pg) >= 2:
+                d = delta_eps_Y(np.array(pg), np.array(ey), p["phi_mct"])
+                ax.plot(d.dphi_hat, d.delta_eps_Y, "os^v"[m] + "-", color="C3" if p0 < 1 else "C0", ms=5,
+                        alpha=1.0 - 0.2 * m, label=f"$P_0$ = {p0:g}, c = {c:g}")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set(xlabel="$\\Delta\\hat\\varphi_g$", ylabel="$\\Delta\\epsilon_Y$", title="Fig. S8: dependence on c")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    f8 = out / "figS8_c_dependence.png"
+    fig.savefig(f8, dpi=110)
+    plt.close(fig)
+    return [f7, f8]
 
 
 def plot_nu_window(results, p, out: Path) -> Path:
