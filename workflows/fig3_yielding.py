@@ -435,19 +435,35 @@ def eft_trend(rows) -> list:
     return lines
 
 
-def plot(results, p, out: Path):
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend (figures are written to files)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    p0s = sorted({k[0] for k in results})
-    fig, axes = plt.subplots(1, len(p0s), figsize=(5.5 * len(p0s), 4.2), squeeze=False)
-    for ax, p0 in zip(axes[0], p0s):
-        keys = sorted(k for k in results if k[0] == p0)
+    return plt
+
+
+def _by_p0(groups) -> list:
+    """[(p0, that P0's (p0, phi_g) keys sorted by phi_g)] for the keys of ``groups``, P0 ascending."""
+    return [(p0, sorted(k for k in groups if k[0] == p0)) for p0 in sorted({k[0] for k in groups})]
+
+
+def _colour(plt, i: int, n: int):
+    """The colour of the i-th of n phi_g (viridis, the same in every figure)."""
+    return plt.cm.viridis(i / max(n - 1, 1))
+
+
+def plot(results, p, out: Path):
+    plt = _pyplot()
+
+    panels = _by_p0(results)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
+    for ax, (p0, keys) in zip(axes[0], panels):
         for i, k in enumerate(keys):
             r = results[k]
-            c = plt.cm.viridis(i / max(len(keys) - 1, 1))
+            c = _colour(plt, i, len(keys))
             ax.plot(r["strain"], r["stress"], color=c, label=f"$\\varphi_g$ = {k[1]:g}")
             ax.fill_between(r["strain"], r["stress"] - r["sem"], r["stress"] + r["sem"], color=c, alpha=0.25, lw=0)
             if np.isfinite(r.get("eps_Y", np.nan)):
@@ -467,8 +483,7 @@ def plot(results, p, out: Path):
     plt.close(fig)
 
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    for j, p0 in enumerate(p0s):
-        keys = sorted(k for k in results if k[0] == p0)
+    for j, (p0, keys) in enumerate(panels):
         nu = np.array([results[k]["nu"] for k in keys])
         nue = np.array([results[k]["nu_err"] for k in keys])
         for a, key, lab in ((ax[0], "eps_Y", "$\\epsilon_Y$"), (ax[1], "sigma_Y", "$\\sigma_Y$")):
@@ -506,8 +521,7 @@ def plot(results, p, out: Path):
     from granshear.analysis.yielding import delta_eps_Y
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    for j, p0 in enumerate(p0s):
-        keys = sorted(k for k in results if k[0] == p0)
+    for p0, keys in panels:
         pg = np.array([k[1] for k in keys])
         ey = np.array([results[k]["eps_Y"] for k in keys])
         ee = np.array([results[k]["eps_Y_err"] for k in keys])
@@ -537,20 +551,16 @@ def plot_s7_s8(results, p, out: Path) -> list:
     (window eps >= eps_min, sigma < x sigma_max), inset-like right panel nu(x) (`nu_vs_x`), per
     P0. Fig. S8: Delta eps_Y(Delta phi_g-hat) for c = 1, 0.98, 0.9, 0.8 (`yield_point` of each
     average curve; a c whose peak fit fails is left out of that line)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from granshear.analysis import delta_eps_Y, nu_vs_x, yield_point
 
-    p0s = sorted({k[0] for k in results})
-    fig, axes = plt.subplots(2, len(p0s), figsize=(5.2 * len(p0s), 8), squeeze=False)
-    for j, p0 in enumerate(p0s):
-        keys = sorted(k for k in results if k[0] == p0)
+    panels = _by_p0(results)
+    fig, axes = plt.subplots(2, len(panels), figsize=(5.2 * len(panels), 8), squeeze=False)
+    for j, (p0, keys) in enumerate(panels):
         top, bot = axes[0, j], axes[1, j]
         for i, k in enumerate(keys):
             r = results[k]
-            col = plt.cm.viridis(i / max(len(keys) - 1, 1))
+            col = _colour(plt, i, len(keys))
             e, sgm = np.asarray(r["strain"]), np.asarray(r["stress"])
             pos = (e > 0) & (sgm > 0)
             top.loglog(e[pos], sgm[pos], color=col, label=f"$\\varphi_g$ = {k[1]:g}, $\\nu$ = {r['nu']:.2f}")
@@ -572,8 +582,7 @@ def plot_s7_s8(results, p, out: Path) -> list:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5.8, 4.2))
-    for j, p0 in enumerate(p0s):
-        keys = sorted(k for k in results if k[0] == p0)
+    for p0, keys in panels:
         for m, c in enumerate(S8_C):
             pg, ey = [], []
             for k in keys:
@@ -598,16 +607,12 @@ def plot_s7_s8(results, p, out: Path) -> list:
 
 def plot_nu_window(results, p, out: Path) -> Path:
     """nu against phi_g for each start of the fit window (`nu_window_scan`), one panel per P0."""
-    import matplotlib
+    plt = _pyplot()
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    p0s = sorted({k[0] for k in results})
-    fig, axes = plt.subplots(1, len(p0s), figsize=(5.2 * len(p0s), 4), squeeze=False)
+    panels = _by_p0(results)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4), squeeze=False)
     starts = [(p["eps_min"], "nu"), *((e, f"nu_from{e:g}") for e in NU_WINDOW_STARTS)]
-    for ax, p0 in zip(axes[0], p0s):
-        keys = sorted(k for k in results if k[0] == p0)
+    for ax, (p0, keys) in zip(axes[0], panels):
         for i, (e, col) in enumerate(starts):
             pg = np.array([k[1] for k in keys]) + (i - 1.5) * 1e-3  # (offsets: error bars apart)
             ax.errorbar(pg, [results[k][col] for k in keys], yerr=[results[k][f"{col}_err"] for k in keys],
@@ -627,19 +632,15 @@ def plot_pressure(groups, p, out: Path) -> Path:
     """P(eps) at constant volume, averaged over the samples of each group (log scale; shaded:
     SEM), one panel per P0: near jamming shear raises P by orders of magnitude from P0 (the
     dilatancy the paper names), and packings that unjam (P < `P_UNJAM`) show as dips."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from granshear.analysis import P_UNJAM, average_curves
 
-    p0s = sorted({k[0] for k in groups})
-    fig, axes = plt.subplots(1, len(p0s), figsize=(5.5 * len(p0s), 4.2), squeeze=False)
-    for ax, p0 in zip(axes[0], p0s):
-        keys = sorted(k for k in groups if k[0] == p0)
+    panels = _by_p0(groups)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
+    for ax, (p0, keys) in zip(axes[0], panels):
         for i, k in enumerate(keys):
             a = average_curves([(c[0], c[2]) for c in groups[k]])
-            c = plt.cm.viridis(i / max(len(keys) - 1, 1))
+            c = _colour(plt, i, len(keys))
             ax.plot(a.strain, a.mean, color=c, label=f"$\\varphi_g$ = {k[1]:g} ({len(groups[k])} samples)")
             lo = np.maximum(a.mean - np.nan_to_num(a.sem), a.mean * 1e-3)
             ax.fill_between(a.strain, lo, a.mean + np.nan_to_num(a.sem), color=c, alpha=0.25, lw=0)
