@@ -450,6 +450,14 @@ def _by_p0(groups) -> list:
     return [(p0, sorted(k for k in groups if k[0] == p0)) for p0 in sorted({k[0] for k in groups})]
 
 
+def _save(plt, fig, path: Path, dpi: int) -> Path:
+    """Lay out, write and close ``fig``; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _colour(plt, i: int, n: int):
     """The colour of the i-th of n phi_g (viridis, the same in every figure)."""
     return plt.cm.viridis(i / max(n - 1, 1))
@@ -477,10 +485,7 @@ def plot(results, p, out: Path):
         ax.set(xlabel="strain $\\epsilon$", ylabel="shear stress $\\sigma$ (units $k_v/D^3$)",
                title=f"$P_0$ = {p0:g}, N = {p['n']}")
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    f1 = out / "fig3a_stress_strain.png"
-    fig.savefig(f1, dpi=120)
-    plt.close(fig)
+    f1 = _save(plt, fig, out / "fig3a_stress_strain.png", 120)
 
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     for j, (p0, keys) in enumerate(panels):
@@ -513,10 +518,7 @@ def plot(results, p, out: Path):
                        label=f"EFT $\\mathfrak{{r}}$ = {EFT_POISSON:g} (shape; x{scale:.2g})")
     ax[0].legend(fontsize=7)
     ax[1].legend(fontsize=7)
-    fig.tight_layout()
-    f2 = out / "fig3b_yield_vs_nu.png"
-    fig.savefig(f2, dpi=120)
-    plt.close(fig)
+    f2 = _save(plt, fig, out / "fig3b_yield_vs_nu.png", 120)
 
     from granshear.analysis.yielding import delta_eps_Y
 
@@ -534,10 +536,7 @@ def plot(results, p, out: Path):
     ax.set(xlabel="$\\Delta\\hat\\varphi_g = (\\varphi_g - \\varphi_{MCT})/\\varphi_{MCT}$",
            ylabel="$\\Delta\\epsilon_Y$", title=f"$\\varphi_{{MCT}}$ = {p['phi_mct']}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    f3 = out / "fig3c_delta_eps_Y.png"
-    fig.savefig(f3, dpi=120)
-    plt.close(fig)
+    f3 = _save(plt, fig, out / "fig3c_delta_eps_Y.png", 120)
     return [f1, f2, f3]
 
 
@@ -576,10 +575,7 @@ def plot_s7_s8(results, p, out: Path) -> list:
         bot.set(xlabel="$x$ (window closes at $\\sigma < x\\,\\sigma_{max}$)", ylabel="$\\nu$ (fit error)")
         top.legend(fontsize=7)
         bot.legend(fontsize=7)
-    fig.tight_layout()
-    f7 = out / "figS7_nu_vs_x.png"
-    fig.savefig(f7, dpi=110)
-    plt.close(fig)
+    f7 = _save(plt, fig, out / "figS7_nu_vs_x.png", 110)
 
     fig, ax = plt.subplots(figsize=(5.8, 4.2))
     for p0, keys in panels:
@@ -598,10 +594,7 @@ def plot_s7_s8(results, p, out: Path) -> list:
     ax.axhline(0, color="k", lw=0.5)
     ax.set(xlabel="$\\Delta\\hat\\varphi_g$", ylabel="$\\Delta\\epsilon_Y$", title="Fig. S8: dependence on c")
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    f8 = out / "figS8_c_dependence.png"
-    fig.savefig(f8, dpi=110)
-    plt.close(fig)
+    f8 = _save(plt, fig, out / "figS8_c_dependence.png", 110)
     return [f7, f8]
 
 
@@ -621,10 +614,7 @@ def plot_nu_window(results, p, out: Path) -> Path:
         ax.axhline(1, color="k", lw=0.5, ls=":")
         ax.set(xlabel="$\\varphi_g$", ylabel="$\\nu$ of the average curve", title=f"$P_0$ = {p0:g}, N = {p['n']}")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    f = out / "fig3e_nu_fit_window.png"
-    fig.savefig(f, dpi=120)
-    plt.close(fig)
+    f = _save(plt, fig, out / "fig3e_nu_fit_window.png", 120)
     return f
 
 
@@ -650,10 +640,7 @@ def plot_pressure(groups, p, out: Path) -> Path:
         ax.set(yscale="log", xlabel="strain $\\epsilon$", ylabel="pressure $P$ (units $k_v/D^3$)",
                title=f"constant volume, $P_0$ = {p0:g} (dotted), N = {p['n']}")
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    f = out / "fig3d_pressure_strain.png"
-    fig.savefig(f, dpi=120)
-    plt.close(fig)
+    f = _save(plt, fig, out / "fig3d_pressure_strain.png", 120)
     return f
 
 
