@@ -296,7 +296,7 @@ def test_per_item_parameters_take_one_number_or_one_per_item():
 
 def test_status_of_a_run_folder(tmp_path, capsys):
     """`granshear status` (granshear.runstatus): a finished sample reads "finished" at its full
-    strain; one whose swap MC is done reads "quench" (a quench is stored when it ends); a shear under way reads its strain, its steps and the remaining time as (max_strain -
+    strain; one whose swap MC is done reads "quench/queued" (a quench is stored when it ends); a shear under way reads its strain, its steps and the remaining time as (max_strain -
     strain) / step x its recent seconds per step; the planned count comes from params.json; a
     folder without samples/ is refused by name. Nothing is written."""
     from granshear.cli import main as cli
@@ -321,7 +321,7 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     before = {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")}
     s = run_status(out)
     a, b, c = s["rows"]
-    assert c["stage"] == "quench" and "strain" not in c
+    assert c["stage"] == "quench/queued" and "strain" not in c
     assert a["stage"] == "finished" and a["strain"] == pytest.approx(0.004) and a["remaining_hours"] == 0
     assert b["stage"] == "shear" and b["strain"] == pytest.approx(0.004) and b["steps"] == 2
     w = Store(out / "samples" / "b.h5", create=False).read_log("shear")["wall_time"][1:]

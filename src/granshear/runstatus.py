@@ -22,8 +22,9 @@ RECENT_STEPS = 20
 
 
 def sample_status(path, recent: int = RECENT_STEPS) -> dict:
-    """The state of one sample store: ``stage`` ("finished", "shear", "quench" (also while it
-    runs: a quench is stored when it ends), "swap MC" or "created"), and for a shear its ``strain``, ``max_strain``, ``steps``, ``aqs_hours`` (wall so
+    """The state of one sample store: ``stage`` ("finished", "shear", "quench" (stored),
+    "quench/queued" (swap MC done: quenching, as a quench is stored when it ends, or waiting for a
+    worker), "swap MC" or "created"), and for a shear its ``strain``, ``max_strain``, ``steps``, ``aqs_hours`` (wall so
     far), ``recent_seconds_per_step``, ``unjammed_now`` (last P < 1e-8) and ``remaining_hours``."""
     from .analysis.curves import P_UNJAM
     from .store import Store
@@ -35,7 +36,9 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     if any(r.startswith("swapmc") for r in runs):
         d["stage"] = "swap MC"
         if "swapmc" in runs and st.run_attrs("swapmc").get("complete"):
-            d["stage"] = "quench"  # (a quench is stored when it ends: under way once swap MC is done)
+            # (a quench is stored when it ends, and a shared preparation is copied in before the
+            # sample's turn: quenching now, or waiting for a worker)
+            d["stage"] = "quench/queued"
     if "quench" in runs:
         d["stage"] = "quench"
     if "shear" in runs:
@@ -93,11 +96,11 @@ def format_status(s: dict) -> str:
     def f(v, fmt):
         return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
 
-    lines = [f"{'store':32s} {'stage':9s} {'strain':>13s} {'AQS h':>6s} {'s/step':>7s} {'left h':>7s}"]
+    lines = [f"{'store':32s} {'stage':13s} {'strain':>13s} {'AQS h':>6s} {'s/step':>7s} {'left h':>7s}"]
     for r in s["rows"]:
         strain = "-" if "strain" not in r else f"{r['strain']:.4f}/{f(r.get('max_strain'), '.3g')}"
         flag = " unjammed" if r.get("unjammed_now") and r["stage"] != "finished" else ""
-        lines.append(f"{r['store']:32s} {r['stage']:9s} {strain:>13s} {f(r.get('aqs_hours'), '6.2f')} "
+        lines.append(f"{r['store']:32s} {r['stage']:13s} {strain:>13s} {f(r.get('aqs_hours'), '6.2f')} "
                      f"{f(r.get('recent_seconds_per_step'), '7.1f')} {f(r.get('remaining_hours'), '7.2f')}{flag}")
     planned = s["planned"]
     lines.append(f"{s['finished']} finished" + (f" of {planned} planned" if planned else "")
