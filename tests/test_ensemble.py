@@ -29,3 +29,25 @@ def test_rerun_skips_finished_samples(tmp_path):
 def test_tasks_need_unique_keys(tmp_path):
     with pytest.raises(ValueError, match="unique 'key'"):
         run_ensemble(quench_task, [dict(TASKS[0]), dict(TASKS[0])], tmp_path, serial=True)
+
+
+def _fails_on_s1(task, path):
+    if task["key"] == "s1":
+        raise ValueError("s1 does not converge")
+    return quench_task(task, path)
+
+
+@pytest.mark.parametrize("serial", [True, False])
+def test_a_failing_sample_does_not_cancel_the_others(tmp_path, serial):
+    """One sample raising (as a NotConvergedError would) lets the others run to the end and be
+    stored; then its own exception is raised, with a note naming it, and a re-run skips the
+    finished samples and fails the same way."""
+    from granshear.ensemble import sample_is_complete
+
+    with pytest.raises(ValueError, match="s1 does not converge") as info:
+        run_ensemble(_fails_on_s1, TASKS, tmp_path, serial=serial, n_workers=2, progress=False)
+    assert any("1 of the 3 samples run failed (s1: ValueError" in n for n in info.value.__notes__)
+    assert [sample_is_complete(tmp_path / f"s{s}.h5", "sample") for s in range(3)] == [True, False, True]
+    with pytest.raises(ValueError, match="s1 does not converge") as again:
+        run_ensemble(_fails_on_s1, TASKS, tmp_path, serial=True, progress=False)
+    assert any("1 of the 1 samples run failed" in n for n in again.value.__notes__)

@@ -114,7 +114,9 @@ def run_ensemble(fn: Callable[[dict, Path], dict], tasks: Sequence[dict], out_di
     same task (the task is recorded on the run; another one -> ValueError listing the keys).
 
     serial=True runs in this process (reference, debugging); otherwise on ``client`` or a
-    client made by `make_client(scheduler, n_workers)`. Returns the summaries in task order.
+    client made by `make_client(scheduler, n_workers)`. Returns the summaries in task order. A
+    sample that fails does not stop the others: its exception is raised once they are done,
+    with a note naming every failed sample (`_raise_failures`).
     """
     keys = [t.get("key") for t in tasks]
     if any(k is None for k in keys) or len(set(keys)) != len(keys):
@@ -136,8 +138,13 @@ def run_ensemble(fn: Callable[[dict, Path], dict], tasks: Sequence[dict], out_di
             from tqdm.auto import tqdm
 
             it = tqdm(todo, desc="ensemble (serial)")
+        failures = []
         for i in it:
-            results[i] = _run_one(fn, tasks[i], out, run_name)
+            try:
+                results[i] = _run_one(fn, tasks[i], out, run_name)
+            except Exception as exc:  # (raised below, after the other samples ran)
+                failures.append((tasks[i]["key"], exc))
+        _raise_failures(failures, len(todo))
         return results
     own = client is None
     if own:
@@ -152,12 +159,34 @@ def run_ensemble(fn: Callable[[dict, Path], dict], tasks: Sequence[dict], out_di
             from tqdm.auto import tqdm
 
             ac = tqdm(ac, total=len(futs), desc="ensemble")
+        failures = []
         for f in ac:
-            results[futs[f]] = f.result()
+            try:
+                results[futs[f]] = f.result()
+            except Exception as exc:  # (raised below, after the other samples ran)
+                failures.append((tasks[futs[f]]["key"], exc))
     finally:
         if own:
             close_client(client)
+    _raise_failures(failures, len(todo))
     return results
+
+
+def _raise_failures(failures, n_run: int):
+    """Raise the first failed sample's own exception, with a note naming every failed sample.
+
+    NOTE (long ensembles): a sample that fails (e.g. a minimisation that does not converge within
+    its budget: `NotConvergedError`) no longer cancels the others: they run to the end and are
+    stored, and the failure is raised only then, loudly, with its own type and message. Nothing
+    unconverged is stored: the failed sample keeps its last checkpoint and fails the same way
+    when run again with the same parameters."""
+    if not failures:
+        return
+    key, exc = failures[0]
+    names = "; ".join(f"{k}: {type(e).__name__}: {str(e).splitlines()[0][:200]}" for k, e in failures)
+    exc.add_note(f"{len(failures)} of the {n_run} samples run failed ({names}); the others ran to the end "
+                 "and are stored")
+    raise exc
 
 
 def close_client(client):
