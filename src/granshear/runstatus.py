@@ -32,7 +32,8 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     st = Store(path, create=False)
     runs = st.runs()
     d = dict(store=Path(path).name, stage="created")
-    params = st.run_attrs("sample").get("params", {}) if "sample" in runs else {}
+    sample = st.run_attrs("sample") if "sample" in runs else {}
+    params = sample.get("params", {})
     if any(r.startswith("swapmc") for r in runs):
         d["stage"] = "swap MC"
         if "swapmc" in runs and st.run_attrs("swapmc").get("complete"):
@@ -56,7 +57,7 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
                 d["max_strain"] = float(ms)
                 if w.size:
                     d["remaining_hours"] = max(0.0, (float(ms) - e[-1]) / float(step)) * d["recent_seconds_per_step"] / 3600
-    if "sample" in runs and st.run_attrs("sample").get("complete"):
+    if sample.get("complete"):
         d["stage"] = "finished"
         d["remaining_hours"] = 0.0
     st.close()
