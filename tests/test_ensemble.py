@@ -51,3 +51,18 @@ def test_a_failing_sample_does_not_cancel_the_others(tmp_path, serial):
     with pytest.raises(ValueError, match="s1 does not converge") as again:
         run_ensemble(_fails_on_s1, TASKS, tmp_path, serial=True, progress=False)
     assert any("1 of the 1 samples run failed" in n for n in again.value.__notes__)
+
+
+def _budgeted(task, path):  # a task carrying a minimiser budget (as the AQS samples' aqs_maxiter)
+    return quench_task({k: v for k, v in task.items() if k != "aqs_maxiter"}, path)
+
+
+def test_a_finished_sample_is_reused_under_another_budget_only(tmp_path):
+    """The iteration budget (pipeline.BUDGET_KEYS) is not compared with a finished sample's
+    task; any other key still is."""
+    tasks = [dict(TASKS[0], aqs_maxiter=10)]
+    first = run_ensemble(_budgeted, tasks, tmp_path, serial=True, progress=False)
+    again = run_ensemble(_budgeted, [dict(tasks[0], aqs_maxiter=20)], tmp_path, serial=True, progress=False)
+    assert again[0].get("skipped") and again[0]["phi_j"] == first[0]["phi_j"]
+    with pytest.raises(ValueError, match=r"another task \(differ: \['p0'\]"):
+        run_ensemble(_budgeted, [dict(tasks[0], aqs_maxiter=20, p0=1.0)], tmp_path, serial=True, progress=False)

@@ -219,3 +219,50 @@ def test_compacted_checkpoint_resumes_bit_for_bit(tmp_path, start):
     assert res.resumed_from >= 14  # (from the copy's checkpoint, not from the start)
     for k in ("strain", "stress", "pressure", "energy"):
         np.testing.assert_array_equal(res.log[k], ref[k])
+
+
+def test_a_run_out_of_iteration_budget_resumes_with_a_larger_one_bit_for_bit(tmp_path, start):
+    """FIRE's iteration budget (maxiter, restarts: `granshear.minimizers.BUDGET_FIELDS`) is not
+    physics: a run whose step used its budget up fails loudly, keeps every step before it, and
+    resumed with a larger budget is bit for bit the run made with that budget from the start; the
+    change is recorded on the run. Any other minimiser change is still refused."""
+    from granshear.lammps_runtime import NotConvergedError
+
+    p, _ = start
+    ref = shear.aqs(p, 0.03, 1e-3, flush_every=7).log
+    it = np.asarray(ref["iterations"])
+    # the first step after the first checkpoint that needs more iterations than every step before it
+    m = next((k for k in range(8, len(it)) if it[k] > it[1:k].max() + 1), None)
+    assert m is not None, f"the fixture's AQS iterations per step {it.tolist()} have no step to run out of budget"
+    budget = int(it[1:m].max()) + 1
+    st = Store(tmp_path / "b.h5")
+    with pytest.raises(NotConvergedError, match=f"maxiter = {budget} was used up"):
+        shear.aqs(p, 0.03, 1e-3, flush_every=7, flush_seconds=1e-9, store=st, run="r", maxiter=budget)
+    a = st.run_attrs("r")
+    assert not a["complete"] and 7 <= a["last_complete_step"] == m - 1  # every converged step was kept
+    assert a["params"]["minimizer"]["maxiter"] == budget and "budget_changes" not in a
+    # another minimiser setting beside the budget: still another run, refused naming it
+    with pytest.raises(ValueError, match=r"differ: \['minimizer \(maxiter: .*tmax: stored 2.0, requested 1.5\)"):
+        shear.aqs(p, 0.03, 1e-3, flush_every=7, store=st, run="r", tmax=1.5)
+    res = shear.aqs(p, 0.03, 1e-3, flush_every=7, flush_seconds=1e-9, store=st, run="r")  # the default budget
+    for col in ("strain", "stress", "pressure", "energy", "iterations", "z", "mean_force"):
+        np.testing.assert_array_equal(res.log[col], ref[col], err_msg=col)
+    a = st.run_attrs("r")
+    assert a["complete"] and a["params"]["minimizer"]["maxiter"] == budget  # the run's own record is kept
+    assert [(c["from_step"], c["budget"]) for c in a["budget_changes"]] == [(m, dict(maxiter=1_000_000, restarts=2))]
+
+
+def test_budget_difference_is_only_for_plain_fire():
+    """Only plain FIRE's maxiter/restarts are a budget; for the hybrids maxiter switches methods."""
+    from dataclasses import asdict
+
+    from granshear.lammps_runtime import FireParams
+    from granshear.minimizers import budget_difference, resolve_minimizer
+
+    f = asdict(FireParams())
+    assert budget_difference(f, dict(f, maxiter=10)) == (True, {"maxiter": (1_000_000, 10)})
+    assert budget_difference(f, dict(f, restarts=0))[0] and budget_difference(f, f) == (True, {})
+    assert not budget_difference(f, dict(f, maxiter=10, tol=1e-12))[0]
+    assert not budget_difference(f, dict(f, min_style="cg", maxiter=10))[0]
+    pl = asdict(resolve_minimizer("plbfgs"))
+    assert not budget_difference(pl, dict(pl, maxiter=10))[0]

@@ -436,6 +436,33 @@ def test_pipeline_refuses_reused_stages_made_otherwise(tmp_path):
     assert sample_task(SAMPLE, path)["pressure"] == a["pressure"]  # the corrected call reuses every stage
 
 
+def test_pipeline_sample_out_of_aqs_budget_resumes_with_a_larger_one(tmp_path):
+    """A sample whose AQS step used up FIRE's iteration budget (``aqs_maxiter``) raises and keeps
+    its stages; called again with a larger budget it is the same sample as one made with that
+    budget from the start (the budget is left out of the comparison with the stored sample)."""
+    from granshear.lammps_runtime import NotConvergedError
+    from granshear.pipeline import sample_task
+
+    task = dict(SAMPLE, max_strain=0.02, seed=1)  # (its step 3 needs more iterations than steps 1, 2)
+    ref = sample_task(task, tmp_path / "ref.h5")
+    it = np.asarray(Store(tmp_path / "ref.h5", create=False).read_log("shear")["iterations"])
+    m = next((k for k in range(2, len(it)) if it[k] > it[1:k].max() + 1), None)
+    assert m is not None, f"AQS iterations per step {it.tolist()} have no step to run out of budget"
+    path = tmp_path / "s.h5"
+    with pytest.raises(ValueError, match="aqs_maxiter must be None.*integer >= 1, got 0"):
+        sample_task(dict(task, aqs_maxiter=0), path)
+    with pytest.raises(NotConvergedError, match="maxiter = .* was used up"):
+        sample_task(dict(task, aqs_maxiter=int(it[1:m].max()) + 1), path)
+    st = Store(path, create=False)
+    assert st.run_attrs("quench")["complete"] and not st.run_attrs("shear")["complete"]
+    again = sample_task(task, path)
+    assert again["stress_max"] == ref["stress_max"] and again["n_steps"] == ref["n_steps"]
+    np.testing.assert_array_equal(st.read_log("shear")["stress"],
+                                  Store(tmp_path / "ref.h5", create=False).read_log("shear")["stress"])
+    change = st.run_attrs("shear")["budget_changes"]  # (from the step after the last one stored)
+    assert len(change) == 1 and change[0]["budget"]["maxiter"] == 1_000_000 and 1 <= change[0]["from_step"] <= m
+
+
 def test_prepare_task_refuses_a_preparation_made_otherwise(tmp_path):
     from granshear.pipeline import prepare_task
 

@@ -49,6 +49,15 @@ def test_params_stored_and_rerun_with_other_params_refused(tmp_path):
     with pytest.raises(SystemExit, match="other parameters.*'n'"):
         prepare_out(tmp_path / "o", dict(n=65, preset="small", samples=2))
     assert json.loads((out / "params.json").read_text())["params"]["n"] == 64  # nothing lost
+    # a minimiser's iteration budget may change too (a budget, not physics), recorded with the time;
+    # with another real parameter beside it the whole call is refused and nothing is recorded
+    prepare_out(tmp_path / "o", dict(n=64, preset="small", samples=2, aqs_maxiter=10_000_000))
+    with pytest.raises(SystemExit, match=r"other parameters \{'n'"):
+        prepare_out(tmp_path / "o", dict(n=65, preset="small", samples=2, aqs_maxiter=20_000_000))
+    stored = json.loads((out / "params.json").read_text())
+    assert stored["params"]["aqs_maxiter"] == 10_000_000 and len(stored["budget_changes"]) == 1
+    assert stored["budget_changes"][0]["aqs_maxiter"] == [None, 10_000_000] and "time" in stored["budget_changes"][0]
+    assert stored["count_changes"][-1] == {"samples": [3, 2]}
     rep = write_report(out, "T", {"n": 64}, [("A", "text", [], [dict(a=1.0, b="x")])])
     assert "| a | b |" in rep.read_text()
 

@@ -38,11 +38,13 @@ import numpy as np
 PRESETS = {
     "small": dict(n=64, d=3, phi_g=[0.55, 0.60, 0.62], p0=[1e-2, 10.0], samples=2, sweeps=2000, max_strain=0.3,
                   step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-3, dphi_min=1e-5, dphi_p=1e-4,
-                  tol=1e-11, max_step=0.0, aqs_minimizer=None),
+                  tol=1e-11, max_step=0.0, aqs_minimizer=None,
+                 aqs_maxiter=1_000_000),
     # demo: swap_window = 0.2 (restricted swaps, same equilibrium, ~2x faster relaxation; docs/swapmc.md)
     "demo": dict(n=256, d=3, phi_g=[0.58, 0.61, 0.63], p0=[1e-2, 10.0], samples=3, sweeps=300000, swap_window=0.2,
                  max_strain=0.2, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
-                 dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None),
+                 dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
+                 aqs_maxiter=1_000_000),
     # local: N = 1000 (the 'central' preset) costs far more than 2 hours, so the 2-hour preset uses
     # N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one N = 500 sample at
     # P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS). The fidelity atlas finds d_eps =
@@ -50,7 +52,8 @@ PRESETS = {
     # peak strain at both P0, but near jamming the paper's peak fit then fails (raw maximum)
     "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000,
                   swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
-                  dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None),
+                  dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
+                 aqs_maxiter=1_000_000),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session
     # on 2 cores and resumable. Swap MC: min_tau = 3, i.e. every preparation runs in chunks until
     # it covers >= 3 tau_alpha measured from its own F_s AND its Z is stationary over the last two
@@ -65,10 +68,12 @@ PRESETS = {
     "central": dict(n=1000, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8,
                     sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
                     step=[5e-4, 2e-3], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
-                    dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None),
+                    dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
+                 aqs_maxiter=1_000_000),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
                   sweeps=100000, max_strain=0.5, step=1e-4, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
-                  dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0, aqs_minimizer=None),
+                  dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0, aqs_minimizer=None,
+                 aqs_maxiter=1_000_000),
 }
 
 
@@ -135,6 +140,14 @@ def tasks_for(p: dict) -> list:
     # min_tau > 0: each preparation runs swap MC in chunks (the first `sweeps` long) until it
     # covers min_tau tau_alpha measured from F_s and its Z is stationary (pipeline.sample_task)
     chain = {} if not p.get("min_tau") else dict(min_tau=float(p["min_tau"]))
+    # aqs_maxiter: the AQS FIRE's iteration budget per step, a budget, not physics (pipeline's
+    # BUDGET_KEYS): raise it (--set aqs_maxiter=10000000) to resume a run whose sample stopped on
+    # "the iteration budget maxiter = ... was used up"; carried by a task only when it is not
+    # FireParams' default, so the tasks (and stores) of runs made before are unchanged
+    from granshear.lammps_runtime import FireParams
+
+    budget = ({} if p.get("aqs_maxiter", FireParams.maxiter) == FireParams.maxiter
+              else dict(aqs_maxiter=int(p["aqs_maxiter"])))
     tasks = []
     # order: seed outermost (a run stopped early has the same number of samples in every group),
     # and within one seed the cheapest samples first by the cost model (P0 = 10 before P0 = 1e-2)
@@ -146,7 +159,7 @@ def tasks_for(p: dict) -> list:
                                        sweeps=sweeps[pg], swap_window=p.get("swap_window"), p0=p0,
                                        max_strain=p["max_strain"], step=steps[p0], seed=s, tol=p["tol"],
                                        dphi0=p["dphi0"], dphi_min=p["dphi_min"], dphi_p=p["dphi_p"], **adaptive,
-                                       **chain, **({"aqs_minimizer": mins[p0]} if mins[p0] else {})))
+                                       **chain, **budget, **({"aqs_minimizer": mins[p0]} if mins[p0] else {})))
         tasks += sorted(seed_tasks, key=shared_sample_seconds)
     return tasks
 

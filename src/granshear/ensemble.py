@@ -72,13 +72,17 @@ def _check_task(path: Path, run_name: str, task: dict):
     differ (the ``task`` recorded by `run_ensemble`, else the run's stored parameters)."""
     from .store import Store
 
+    from .pipeline import BUDGET_KEYS
+
     st = Store(path, create=False)
     a = st.run_attrs(run_name)
     # NOTE: "prep" only says where a shared swap-MC preparation was read from (fig3 points only
-    # unfinished samples at it); the chain itself is checked stage by stage by the sample task
-    want = {k: v for k, v in task.items() if k not in ("key", "prep")}
+    # unfinished samples at it); the chain itself is checked stage by stage by the sample task.
+    # BUDGET_KEYS (a minimiser's iteration budget) bound the effort, never the result
+    skip = ("key", "prep") + BUDGET_KEYS
+    want = {k: v for k, v in task.items() if k not in skip}
     if "task" in a:
-        old = {k: v for k, v in a["task"].items() if k != "prep"}
+        old = {k: v for k, v in a["task"].items() if k not in skip}
         new = json.loads(json.dumps(to_jsonable(want), sort_keys=True))
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
         if diff:

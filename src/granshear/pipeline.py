@@ -22,7 +22,7 @@ __all__ = ["sample_task", "prepare_task", "SAMPLE_DEFAULTS", "PREP_KEYS"]
 SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
-    max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None,
+    max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None, aqs_maxiter=None,
 )
 # NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
 # `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
@@ -36,7 +36,14 @@ SAMPLE_DEFAULTS = dict(
 # e.g. "plbfgs") is the AQS shear's minimiser only -- the quench stays FIRE (measured with
 # plbfgs at N = 256: 19x fewer iterations, 1.6x the wall time, docs/minimisers.md) -- and is
 # optional in the same way.
-_OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer")
+# aqs_maxiter (None = FireParams' default, 1e6) is the AQS FIRE's iteration budget per step: not
+# physics (`granshear.minimizers.BUDGET_FIELDS`: every step that converges within a smaller budget
+# is bit for bit the same with a larger one), so it is left out of the comparison with a stored
+# sample and may be raised to resume a sample whose step ran out of it; the shear run records
+# each change (``budget_changes``)
+_OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter")
+#: task keys that bound the effort only, never the result: not compared with a stored sample
+BUDGET_KEYS = ("aqs_maxiter",)
 #: the stationarity check of a min_tau preparation: Z of the last two chunks within this many
 #: combined error bars (recorded with the chain)
 STATIONARY_SIGMA = 3.0
@@ -206,6 +213,9 @@ def sample_task(task: dict, path) -> dict:
     if unknown:
         raise ValueError(f"unknown sample parameter(s) {sorted(unknown)}; known: {sorted(t)}")
     t.update({k: v for k, v in task.items() if k != "key"})
+    if t["aqs_maxiter"] is not None and (isinstance(t["aqs_maxiter"], bool) or not isinstance(
+            t["aqs_maxiter"], (int, np.integer)) or t["aqs_maxiter"] < 1):
+        raise ValueError(f"aqs_maxiter must be None (FireParams' default) or an integer >= 1, got {t['aqs_maxiter']!r}")
     if t["aqs_minimizer"] is not None:
         from .minimizers import MINIMIZERS
         if t["aqs_minimizer"] not in MINIMIZERS:
@@ -215,7 +225,7 @@ def sample_task(task: dict, path) -> dict:
     # NOTE: every reused stage is compared with the request (keys listed on a mismatch): the
     # sample's own record first, then each stage (stores killed before the record was written)
     if st.has_run("sample"):
-        a = st.require_params("sample", _recorded(t), kind="sample", ignore=("prep",))
+        a = st.require_params("sample", _recorded(t), kind="sample", ignore=("prep",) + BUDGET_KEYS)
         if a.get("complete"):
             return dict(a["result"])
     _check_stages(st, t)
@@ -258,6 +268,8 @@ def sample_task(task: dict, path) -> dict:
     adaptive = {} if t["max_step"] is None else dict(max_step=float(t["max_step"]))
     if t["aqs_minimizer"] is not None:
         adaptive["minimizer"] = t["aqs_minimizer"]
+    if t["aqs_maxiter"] is not None:
+        adaptive["maxiter"] = int(t["aqs_maxiter"])
     sh = aqs(p0_pack, t["max_strain"], t["step"], k_v=t["k_v"], tol=t["tol"], store=st, run="shear", resume=True,
              snapshot_strains=tuple(t["snapshot_strains"]), **adaptive)
     summary.update(stress_max=float(np.max(sh.stress)), n_steps=int(sh.n_steps))

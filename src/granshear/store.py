@@ -161,7 +161,7 @@ class Store(StoreFile):
             g = self._run(f, name)
             out = {}
             for k, v in g.attrs.items():
-                if k in ("params", "provenance", "result", "task"):
+                if k in ("params", "provenance", "result", "task", "budget_changes"):
                     out[k] = json.loads(v)
                 else:
                     out[k] = v.item() if hasattr(v, "item") else v

@@ -99,7 +99,7 @@ RULES = dict(
     c=_FRAC, p0=_POS, max_strain=_POS, step=_POS, strain_max=_POS, anneal_step=_POS, snap_every=_POS,
     eps_min=_POS, tol=_POS, dphi0=_POS, dphi_min=_POS, dphi_p=_POS, e_jam=_POS, dec_steps=_POS, swap_window=_POS,
     poisson=_POS, eps_r=_POS, strains=_num(0, lo_open=False), max_step=_num(0, lo_open=False),
-    min_tau=_num(0, lo_open=False),
+    min_tau=_num(0, lo_open=False), aqs_maxiter=_COUNT,
     aqs_minimizer=(lambda v: v is None or v in _minimizer_names(), "None or a name of granshear.minimizers.MINIMIZERS"),
 )
 
@@ -138,11 +138,18 @@ def _checked(new: dict, known: dict, where: str) -> dict:
     return new
 
 
+#: scene parameters that bound the effort, never the result (`granshear.pipeline.BUDGET_KEYS`):
+#: a run folder may be resumed with other values (params.json records each change)
+BUDGET_PARAMS = ("aqs_maxiter",)
+
+
 def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:
     """Create the output folder and store params.json (with provenance); a re-run with other
     parameters into the same folder is refused (finished samples would not match), except for
     ``count_keys`` (how many samples: changing them adds or leaves out whole samples, each of
-    which is made with the same per-sample parameters); params.json then records the new value."""
+    which is made with the same per-sample parameters) and `BUDGET_PARAMS` (a minimiser's
+    iteration budget); params.json then records the new value (``count_changes``,
+    ``budget_changes``)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SystemExit(f"error: --out {out} exists and is not a folder; choose another --out")
@@ -162,13 +169,19 @@ def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:
         stored = json.loads(pf.read_text())
         old = stored.get("params", {})
         diff = {k: (old.get(k), v) for k, v in clean.items() if old.get(k) != v and k != "preset"}
-        hard = {k: v for k, v in diff.items() if k not in count_keys}
+        hard = {k: v for k, v in diff.items() if k not in tuple(count_keys) + BUDGET_PARAMS}
         if hard:
             raise SystemExit(f"error: {out} holds results made with other parameters {hard}; "
                              "use another --out (finished samples are reused only for identical parameters)")
         if diff:
             stored["params"] = {**old, **{k: clean[k] for k in diff}}
-            stored.setdefault("count_changes", []).append({k: list(v) for k, v in diff.items()})
+            counts = {k: list(v) for k, v in diff.items() if k in count_keys}
+            budget = {k: list(v) for k, v in diff.items() if k in BUDGET_PARAMS}
+            if counts:
+                stored.setdefault("count_changes", []).append(counts)
+            if budget:
+                stored.setdefault("budget_changes", []).append(
+                    dict(budget, time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
             tmp = pf.with_suffix(".json.tmp")
             tmp.write_text(json.dumps(stored, indent=1))
             tmp.replace(pf)

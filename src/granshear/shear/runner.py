@@ -15,7 +15,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..lammps_runtime import LammpsSession
-from ..minimizers import relax, stored_minimizer
+from ..minimizers import BUDGET_FIELDS, budget_difference, relax, stored_minimizer
 from ..packing import Packing
 from ..provenance import provenance, to_jsonable
 from .path import total_strain
@@ -121,6 +121,10 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
     for d in (old, new_cmp):   # minimiser parameters added since the run was stored: the values it used
         if isinstance(d.get("minimizer"), dict):
             d["minimizer"] = stored_minimizer(d["minimizer"])
+    mo, mn = old.get("minimizer"), new_cmp.get("minimizer")
+    budget_only = isinstance(mo, dict) and isinstance(mn, dict) and budget_difference(mo, mn)[0]
+    if budget_only:  # another iteration budget only: every converged step is the same (BUDGET_FIELDS)
+        new_cmp["minimizer"] = mo
     if old != new_cmp:
         diff = sorted(k for k in set(old) | set(new_cmp) if old.get(k) != new_cmp.get(k))
         mo, mn = old.get("minimizer"), new_cmp.get("minimizer")
@@ -133,7 +137,25 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
     init = st.read_run_packing(run, "initial")
     if init.n != packing.n or not np.allclose(init.positions, packing.positions, atol=1e-12):
         raise ValueError(f"{st.path}: run '{run}' was started from a different packing")
+    if budget_only:
+        attrs = record_budget_change(st, run, attrs, {k: mo.get(k) for k in BUDGET_FIELDS},
+                                     {k: mn.get(k) for k in BUDGET_FIELDS})
     return st, attrs, overwrite
+
+
+def record_budget_change(st, run, attrs, started: dict, requested: dict) -> dict:
+    """Append to run ``run``'s ``budget_changes`` (a list in its attrs) the minimiser budget
+    ``requested`` (`BUDGET_FIELDS`), from the step after its last complete one, when it is not
+    the one in force (``started``, the run's own, or the last change); returns the run's attrs as
+    they are now. The run's ``params`` keep the budget it was started with; each step's
+    ``iterations`` column shows what it used."""
+    log = list(attrs.get("budget_changes") or [])
+    if (log[-1]["budget"] if log else started) == requested:
+        return attrs
+    entry = dict(from_step=int(attrs.get("last_complete_step", -1)) + 1, budget=dict(requested),
+                 time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    st.set_run_attrs(run, budget_changes=log + [entry])
+    return st.run_attrs(run)
 
 
 def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtocol, *, kind: str, store=None,
