@@ -236,6 +236,9 @@ def test_archive_of_a_finished_sample_is_reused_and_smaller(tmp_path):
     with pytest.raises(FileExistsError, match="another run"):
         archive_folder(behind, tmp_path / "arch")
     assert small.read_bytes() == before
+    # another sample count or iteration budget is the same run (workflow.prepare_out allows both)
+    (out / "params.json").write_text('{"params": {"aqs_maxiter": 10000000, "samples": 3}}')
+    assert archive_folder(out, tmp_path / "arch")[0]["finished"] and small.read_bytes() == before
 
 
 def test_cost_model_reproduces_its_measured_table():

@@ -129,8 +129,11 @@ def archive_folder(out, dest, subdirs=("prep", "samples"), overwrite: bool = Fal
     if not (out / "params.json").is_file():
         raise FileNotFoundError(f"{out} is not a run folder (no params.json)")
     if (dest / "params.json").is_file() and not overwrite:
+        from .workflow import BUDGET_PARAMS
+
         a, b = (json.loads((x / "params.json").read_text()).get("params", {}) for x in (out, dest))
-        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k != "samples")
+        # (the sample count and an iteration budget may change within one run: `workflow.prepare_out`)
+        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k not in ("samples",) + BUDGET_PARAMS)
         if diff:
             raise FileExistsError(f"{dest} archives another run (params differ: {diff}); use another DEST or "
                                   "overwrite=True")
