@@ -214,6 +214,29 @@ def test_fig3_analyse_finished_refuses_a_folder_without_a_run(tmp_path, capsys):
         mod.main(["--preset", "small", "--out", str(tmp_path / "run"), "--analyse-finished"])
 
 
+def test_fig3_prepare_only_makes_the_preparations_the_run_then_reuses(tmp_path):
+    """--prepare-only runs the swap-MC preparations of the unfinished samples and nothing else;
+    the run afterwards copies them into its samples instead of repeating the chain."""
+    from granshear.store import Store
+
+    mod = load("fig3_yielding")
+    args = ["--preset", "small", "--serial", "--out", str(tmp_path / "run"), "--set", "n=32", "--set", "sweeps=300",
+            "--set", "phi_g=[0.5]", "--set", "samples=1", "--set", "max_strain=0.02", "--set", "step=2e-3",
+            "--set", "eps_min=0.004"]
+    assert mod.main(args + ["--prepare-only"]) == 0
+    prep = tmp_path / "run" / "prep" / "prep_phig0.5_s0.h5"
+    assert Store(prep, create=False).run_attrs("sample")["complete"]
+    assert not list((tmp_path / "run").glob("samples/*.h5"))
+    t_prep = Store(prep, create=False).run_attrs("swapmc")["provenance"]["time"]
+    with pytest.raises(SystemExit, match="exclude each other"):
+        mod.main(args + ["--prepare-only", "--analyse-finished"])
+    mod.main(args)
+    for p0 in ("0.01", "10"):
+        st = Store(tmp_path / "run" / "samples" / f"P{p0}_phig0.5_s0.h5", create=False)
+        a = st.run_attrs("swapmc")
+        assert a["copied_from"] == str(prep) and a["provenance"]["time"] == t_prep and st.run_attrs("sample")["complete"]
+
+
 def test_fig3_pressure_columns():
     """fig3_yielding's pressure columns: P at the largest strain (mean, SEM), the samples that
     unjam (P < 1e-8) and the medians of their unjamming / re-jamming strains, read off the

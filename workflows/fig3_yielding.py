@@ -263,7 +263,13 @@ def main(argv=None):
     ap.add_argument("--analyse-finished", action="store_true",
                     help="run nothing: analyse the samples of --out finished so far (a run longer than a "
                          "session; groups with fewer samples than asked are marked in the table)")
+    ap.add_argument("--prepare-only", action="store_true",
+                    help="run only the swap-MC preparations the unfinished samples need (into --out/prep/) and "
+                         "exit: e.g. those of a larger `samples` on a core that a running run leaves idle; the "
+                         "run then reuses them")
     p, args = resolve_params(ap, PRESETS, argv)
+    if args.prepare_only and args.analyse_finished:
+        raise SystemExit("error: --prepare-only and --analyse-finished exclude each other")
     tasks = tasks_for(p)
     import os
 
@@ -295,6 +301,11 @@ def main(argv=None):
         summaries = [Store(out / "samples" / f"{t['key']}.h5", create=False).run_attrs("sample")["result"]
                      for t in tasks]
         print(f"analysing the {len(tasks)} finished samples (of {planned})")
+    elif args.prepare_only:
+        preps = {prep_key(t) for t in with_shared_preps(tasks, out, run) if t.get("prep")}
+        print(f"{len(preps)} swap-MC preparation(s) ready in {out / 'prep'} after {time.perf_counter() - t0:.0f} s "
+              "(the samples' run reuses them)")
+        return 0
     else:
         tasks = with_shared_preps(tasks, out, run)
         summaries = run(sample_task, tasks, out / "samples", "sample")
