@@ -1,0 +1,163 @@
+"""Benchmark: the paper's FIRE in one run against FIRE restarted every ``chunk`` iterations, on one
+stored AQS step that is expensive (an unjamming step near jamming). Cost: FIRE iterations
+(deterministic) and wall time, side by side in one process; error: the end state against the
+continuous run's (mean force, E/N, P, sigma, RMS displacement of the particles).
+
+Why: the central run's P0 = 1e-2, phi_g = 0.64, seed-3 sample has a step (eps 0.002 -> 0.0025)
+whose continuous FIRE did not reach the paper's mean force of 1e-11 within 10^6 iterations
+(`NotConvergedError`); with 10^7 it needed 2.37e6. Unjammed steps are 0-10 % of a near-jamming
+curve's steps and 27-38 % of its cost (pipeline's cost NOTE). A restart throws the inertia
+away; in a state that is unjamming (E/N -> 0) that inertia may only make FIRE oscillate.
+
+How: the step's start state is rebuilt from the run's last checkpoint before it by replaying the
+run's own steps (`granshear.shear.aqs`, same step and minimiser), and the replay is checked
+against the stored iterations of every replayed step (bit for bit, else it stops). Restarted
+FIRE is *not* the paper's protocol, and it changes the trajectory of every step that needs more
+than ``chunk`` iterations; this measures whether it would pay, not a setting to use.
+
+    python benchmarks/bench_fire_restarts.py --store runs/fig3_central/samples/P0.01_phig0.64_s3.h5 --step 5
+writes benchmarks/results/bench_fire_restarts.json (one case per store and step) and
+bench_fire_restarts.png.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from granshear import shear
+from granshear.lammps_runtime import FireParams, LammpsSession
+from granshear.minimizers import resolve_minimizer
+from granshear.provenance import provenance
+from granshear.shear.checkpoints import session_packing
+from granshear.shear.step import apply_strain
+from granshear.store import Store
+
+OUT = Path(__file__).resolve().parent / "results" / "bench_fire_restarts.json"
+
+
+def start_state(store: Path, step: int):
+    """(packing before AQS step ``step``, its strain, the step's target strain, the run's FireParams)
+    replayed from the run's checkpoint; the replayed iterations must equal the stored ones."""
+    st = Store(store, create=False)
+    a, log = st.run_attrs("shear"), st.read_log("shear")
+    ck = st.read_run_packing("shear", "checkpoint")
+    k0 = int(ck.info.get("checkpoint_step", 0))
+    if not k0 < step <= int(a["last_complete_step"]) + 1:
+        raise SystemExit(f"error: --step {step} must lie after the checkpoint (step {k0}) and at most one past the "
+                         f"last stored step ({a['last_complete_step']})")
+    fire = resolve_minimizer(a["params"]["minimizer"])
+    fire = FireParams(**{**asdict(fire), "maxiter": 10_000_000})  # (a budget only: granshear.minimizers)
+    strain = np.asarray(log["strain"], float)
+    pk, eps0 = ck, float(strain[k0])
+    if step - 1 > k0:
+        r = shear.aqs(ck, float(strain[step - 1]), float(a["params"]["step"]), minimizer=fire,
+                      flush_every=int(a["params"].get("checkpoint_every", 50)))
+        want = np.asarray(log["iterations"][k0 + 1:step])
+        got = np.asarray(r.log["iterations"][1:])
+        if not np.array_equal(want, got):
+            raise SystemExit(f"error: the replay is not the stored run (iterations {got.tolist()} against "
+                             f"{want.tolist()})")
+        pk, eps0 = r.packing, float(strain[step - 1])
+    target = eps0 + float(a["params"]["step"])
+    return pk, eps0, target, fire
+
+
+def relax_chunked(pk, eps0, target, fire: FireParams, chunk):
+    """Apply the step and minimise with FIRE restarted every ``chunk`` iterations (None: one run);
+    returns the trace [(iterations, mean force, E/N)], the final packing and the wall time."""
+    s = LammpsSession(session_packing(pk), k_v=1e3)
+    try:
+        apply_strain(s, eps0, target)
+        t0, it, trace = time.perf_counter(), 0, []
+        p = FireParams(**{**asdict(fire), "maxiter": chunk or fire.maxiter, "restarts": 0})
+        while it < fire.maxiter:
+            res = s.minimize(p, raise_on_failure=False)
+            it += res.iterations
+            trace.append((it, res.mean_force, res.energy_per_particle))
+            if res.converged or chunk is None:
+                break
+        wall = time.perf_counter() - t0
+        obs = s.observables()
+        out = s.packing(strain=target)
+        return dict(trace=trace, converged=bool(res.converged), iterations=it, wall=wall,
+                    mean_force=res.mean_force, energy_per_particle=res.energy_per_particle,
+                    pressure=obs["pressure"], stress=obs["shear_stress"]), out
+    finally:
+        s.close()
+
+
+def rms_displacement(a, b) -> float:
+    """RMS displacement of all particles between two states of one box (minimum image, tilt
+    included): in an unjammed end state every particle is a rattler, so none is left out."""
+    d = b.positions - a.positions
+    L = np.asarray(a.box, float)
+    d[:, 0] -= a.tilt * np.round(d[:, 1] / L[1])
+    d -= L * np.round(d / L)
+    return float(np.sqrt((d ** 2).sum(axis=1).mean()))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--store", required=True, help="a sample store with a 'shear' run and a checkpoint")
+    ap.add_argument("--step", type=int, required=True, help="the AQS step to study (index in the run's log)")
+    ap.add_argument("--chunks", type=int, nargs="+", default=[20_000, 100_000],
+                    help="restart intervals in FIRE iterations (default 20000 100000)")
+    ap.add_argument("--out", default=str(OUT))
+    args = ap.parse_args(argv)
+    if any(c < 1 for c in args.chunks):
+        raise SystemExit(f"error: --chunks must be integers >= 1, got {args.chunks}")
+    t0 = time.perf_counter()
+    pk, eps0, target, fire = start_state(Path(args.store), args.step)
+    print(f"start state of step {args.step} (eps {eps0:g} -> {target:g}) rebuilt in {time.perf_counter() - t0:.0f} s",
+          flush=True)
+    ref, ref_pk = relax_chunked(pk, eps0, target, fire, None)
+    print(f"continuous FIRE: {ref['iterations']} iterations, {ref['wall']:.0f} s, converged {ref['converged']}",
+          flush=True)
+    rows = [dict(chunk=None, **ref)]
+    for c in args.chunks:
+        r, r_pk = relax_chunked(pk, eps0, target, fire, c)
+        r["rms_to_continuous"] = rms_displacement(ref_pk, r_pk)
+        r["iteration_ratio"] = ref["iterations"] / r["iterations"]
+        rows.append(dict(chunk=c, **r))
+        print(f"restart every {c}: {r['iterations']} iterations ({r['iteration_ratio']:.2f}x fewer), "
+              f"{r['wall']:.0f} s, E/N {r['energy_per_particle']:.2e}, RMS to continuous {r['rms_to_continuous']:.2e}",
+              flush=True)
+    case = dict(store=str(args.store), step=args.step, eps=[eps0, target], n=pk.n, rows=rows,
+                provenance=provenance(params=dict(store=str(args.store), step=args.step, chunks=args.chunks)))
+    out = Path(args.out)
+    data = json.loads(out.read_text()) if out.is_file() else {"cases": []}
+    data["cases"] = [c for c in data["cases"] if (c["store"], c["step"]) != (case["store"], case["step"])] + [case]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(data, indent=1))
+    plot(data, out.with_suffix(".png"))
+    print(f"wrote {out} and {out.with_suffix('.png')}")
+
+
+def plot(data, png):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(data["cases"]), figsize=(5.5 * len(data["cases"]), 4), squeeze=False)
+    for ax, case in zip(axes[0], data["cases"]):
+        for r in case["rows"]:
+            tr = np.asarray(r["trace"], float)
+            lab = "continuous (paper)" if r["chunk"] is None else f"restart every {r['chunk']:g}"
+            ax.semilogy(tr[:, 0], tr[:, 1], "o-" if r["chunk"] else "s", ms=4, label=f"{lab}: {r['iterations']:.3g} it")
+        ax.axhline(1e-11, color="k", lw=0.8, ls=":", label="tol 1e-11")
+        ax.set(xlabel="FIRE iterations", ylabel="mean residual force",
+               title=f"{Path(case['store']).stem}, step {case['step']} (N = {case['n']})")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
