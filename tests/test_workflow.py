@@ -340,9 +340,11 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     assert b["recent_seconds_per_step"] == pytest.approx(np.mean(w))
     assert b["remaining_hours"] == pytest.approx((0.01 - 0.004) / 2e-3 * np.mean(w) / 3600)
     assert (s["planned"], s["finished"], s["under_way"]) == (4, 1, 2)
+    assert all(0 <= r["written_minutes_ago"] < 10 for r in s["rows"])  # (all written by this test)
     assert cli(["status", str(out)]) in (0, None)
     text = capsys.readouterr().out
     assert "1 finished of 4 planned, 2 under way" in text and "1 not started" in text
+    assert text.count(" min ago") == 2  # (the two samples under way)
     assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")} == before
     with pytest.raises(FileNotFoundError, match="no samples/"):
         run_status(tmp_path)

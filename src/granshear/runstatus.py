@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,13 +26,17 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     """The state of one sample store: ``stage`` ("finished", "shear", "quench" (stored),
     "quench/queued" (swap MC done: quenching, as a quench is stored when it ends, or waiting for a
     worker), "swap MC" or "created"), and for a shear its ``strain``, ``max_strain``, ``steps``, ``aqs_hours`` (wall so
-    far), ``recent_seconds_per_step``, ``unjammed_now`` (last P < 1e-8) and ``remaining_hours``."""
+    far), ``recent_seconds_per_step``, ``unjammed_now`` (last P < 1e-8) and ``remaining_hours``; ``written_minutes_ago`` (the store's last write: a worker that
+    recomputes a sample from its last checkpoint writes nothing new for a while)."""
     from .analysis.curves import P_UNJAM
     from .store import Store
 
     st = Store(path, create=False)
     runs = st.runs()
-    d = dict(store=Path(path).name, stage="created")
+    # (a store that a live worker recomputes from its last checkpoint shows no new rows for a
+    # while: how long ago it was last written says whether anything is still at work on it)
+    d = dict(store=Path(path).name, stage="created",
+             written_minutes_ago=(time.time() - Path(path).stat().st_mtime) / 60)
     sample = st.run_attrs("sample") if "sample" in runs else {}
     params = sample.get("params", {})
     if any(r.startswith("swapmc") for r in runs):
@@ -92,17 +97,26 @@ def run_status(folder) -> dict:
                 remaining_hours_under_way=float(sum(r.get("remaining_hours", 0.0) for r in busy)))
 
 
+def _ago(r: dict) -> str:
+    m = r.get("written_minutes_ago")
+    return "-" if m is None else (f"{m:.0f} min" if m < 120 else f"{m / 60:.0f} h") + " ago"
+
+
 def format_status(s: dict) -> str:
     """The status as printed by ``granshear status``."""
     def f(v, fmt):
-        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return "-".rjust(len(format(0.0, fmt)))
+        return format(v, fmt)
 
-    lines = [f"{'store':32s} {'stage':13s} {'strain':>13s} {'AQS h':>6s} {'s/step':>7s} {'left h':>7s}"]
+    lines = [f"{'store':32s} {'stage':13s} {'strain':>13s} {'AQS h':>6s} {'s/step':>7s} {'left h':>7s} "
+             f"{'written':>8s}"]
     for r in s["rows"]:
         strain = "-" if "strain" not in r else f"{r['strain']:.4f}/{f(r.get('max_strain'), '.3g')}"
         flag = " unjammed" if r.get("unjammed_now") and r["stage"] != "finished" else ""
         lines.append(f"{r['store']:32s} {r['stage']:13s} {strain:>13s} {f(r.get('aqs_hours'), '6.2f')} "
-                     f"{f(r.get('recent_seconds_per_step'), '7.1f')} {f(r.get('remaining_hours'), '7.2f')}{flag}")
+                     f"{f(r.get('recent_seconds_per_step'), '7.1f')} {f(r.get('remaining_hours'), '7.2f')} "
+                     f"{_ago(r) if r['stage'] != 'finished' else '':>8s}{flag}")
     planned = s["planned"]
     lines.append(f"{s['finished']} finished" + (f" of {planned} planned" if planned else "")
                  + f", {s['under_way']} under way (~{s['remaining_hours_under_way']:.1f} h of shear left at their"
