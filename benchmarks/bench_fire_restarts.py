@@ -1,7 +1,13 @@
 """Benchmark: the paper's FIRE in one run against FIRE restarted every ``chunk`` iterations, on one
 stored AQS step that is expensive (an unjamming step near jamming). Cost: FIRE iterations
-(deterministic) and wall time, side by side in one process; error: the end state against the
-continuous run's (mean force, E/N, P, sigma, RMS displacement of the particles).
+and wall time, side by side in one process; error: the end state against the continuous run's
+(mean force, E/N, P, sigma, RMS displacement of the particles).
+
+Measured first (2026-12-17): the iteration count of such a step is chaotic. The run itself (one
+LAMMPS instance through the steps before) needed 2.37e6 iterations; the same start state in a
+fresh LAMMPS instance (forces summed in another order: round-off) 0.89e6. So a single start
+state compares round-off, not methods: ``--repeats`` runs every method from several start
+states, the first as rebuilt and the others displaced by ``--jitter`` (1e-12).
 
 Why: the central run's P0 = 1e-2, phi_g = 0.64, seed-3 sample has a step (eps 0.002 -> 0.0025)
 whose continuous FIRE did not reach the paper's mean force of 1e-11 within 10^6 iterations
@@ -38,6 +44,8 @@ from granshear.shear.step import apply_strain
 from granshear.store import Store
 
 OUT = Path(__file__).resolve().parent / "results" / "bench_fire_restarts.json"
+#: the rebuilt start states (a run's checkpoint moves on, so a later rerun reads them from here)
+STARTS = OUT.with_name("bench_fire_restarts_starts.h5")
 
 
 def start_state(store: Path, step: int):
@@ -67,10 +75,16 @@ def start_state(store: Path, step: int):
     return pk, eps0, target, fire
 
 
-def relax_chunked(pk, eps0, target, fire: FireParams, chunk):
+def relax_chunked(pk, eps0, target, fire: FireParams, chunk, jitter=0.0, seed=0):
     """Apply the step and minimise with FIRE restarted every ``chunk`` iterations (None: one run);
-    returns the trace [(iterations, mean force, E/N)], the final packing and the wall time."""
-    s = LammpsSession(session_packing(pk), k_v=1e3)
+    returns the trace [(iterations, mean force, E/N)], the final packing and the wall time.
+    ``jitter`` > 0 displaces every particle by a random vector of that size first (a stand-in
+    for the round-off by which two LAMMPS instances differ)."""
+    start = session_packing(pk)
+    if jitter > 0:
+        rng = np.random.default_rng(seed)
+        start = start.copy(positions=start.positions + jitter * rng.standard_normal(start.positions.shape))
+    s = LammpsSession(start, k_v=1e3)
     try:
         apply_strain(s, eps0, target)
         t0, it, trace = time.perf_counter(), 0, []
@@ -94,10 +108,7 @@ def relax_chunked(pk, eps0, target, fire: FireParams, chunk):
 def rms_displacement(a, b) -> float:
     """RMS displacement of all particles between two states of one box (minimum image, tilt
     included): in an unjammed end state every particle is a rattler, so none is left out."""
-    d = b.positions - a.positions
-    L = np.asarray(a.box, float)
-    d[:, 0] -= a.tilt * np.round(d[:, 1] / L[1])
-    d -= L * np.round(d / L)
+    d = a.minimum_image(b.positions - a.positions)
     return float(np.sqrt((d ** 2).sum(axis=1).mean()))
 
 
@@ -107,27 +118,43 @@ def main(argv=None):
     ap.add_argument("--step", type=int, required=True, help="the AQS step to study (index in the run's log)")
     ap.add_argument("--chunks", type=int, nargs="+", default=[20_000, 100_000],
                     help="restart intervals in FIRE iterations (default 20000 100000)")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="start states per method: the first as rebuilt, the others displaced by --jitter "
+                         "(default 1)")
+    ap.add_argument("--jitter", type=float, default=1e-12,
+                    help="random displacement of the repeated start states (default 1e-12, round-off size)")
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
     if any(c < 1 for c in args.chunks):
         raise SystemExit(f"error: --chunks must be integers >= 1, got {args.chunks}")
     t0 = time.perf_counter()
-    pk, eps0, target, fire = start_state(Path(args.store), args.step)
+    label = f"{Path(args.store).stem}_step{args.step}"
+    starts = Store(STARTS)
+    if label in starts.packings():  # (rebuilt and checked before; the run's checkpoint may have moved on)
+        pk = starts.read_packing(label)
+        eps0, target, fire = pk.info["eps0"], pk.info["target"], FireParams(**pk.info["fire"])
+    else:
+        pk, eps0, target, fire = start_state(Path(args.store), args.step)
+        starts.write_packing(label, pk.copy(info=dict(pk.info, eps0=eps0, target=target, fire=asdict(fire))))
     print(f"start state of step {args.step} (eps {eps0:g} -> {target:g}) rebuilt in {time.perf_counter() - t0:.0f} s",
           flush=True)
-    ref, ref_pk = relax_chunked(pk, eps0, target, fire, None)
-    print(f"continuous FIRE: {ref['iterations']} iterations, {ref['wall']:.0f} s, converged {ref['converged']}",
-          flush=True)
-    rows = [dict(chunk=None, **ref)]
-    for c in args.chunks:
-        r, r_pk = relax_chunked(pk, eps0, target, fire, c)
-        r["rms_to_continuous"] = rms_displacement(ref_pk, r_pk)
-        r["iteration_ratio"] = ref["iterations"] / r["iterations"]
-        rows.append(dict(chunk=c, **r))
-        print(f"restart every {c}: {r['iterations']} iterations ({r['iteration_ratio']:.2f}x fewer), "
-              f"{r['wall']:.0f} s, E/N {r['energy_per_particle']:.2e}, RMS to continuous {r['rms_to_continuous']:.2e}",
-              flush=True)
+    if args.repeats < 1 or not args.jitter > 0:
+        raise SystemExit(f"error: --repeats must be >= 1 and --jitter > 0, got {args.repeats}, {args.jitter}")
+    stored = int(Store(Path(args.store), create=False).read_log("shear")["iterations"][args.step])
+    rows, ref_pk = [], None
+    for rep in range(args.repeats):
+        jit = 0.0 if rep == 0 else args.jitter
+        for c in [None] + list(args.chunks):
+            r, r_pk = relax_chunked(pk, eps0, target, fire, c, jitter=jit, seed=rep)
+            if c is None and rep == 0:
+                ref_pk = r_pk
+            r["rms_to_continuous"] = rms_displacement(ref_pk, r_pk)
+            rows.append(dict(chunk=c, repeat=rep, jitter=jit, **r))
+            print(f"{'continuous' if c is None else f'restart every {c}'} (start {rep}): {r['iterations']} iterations, "
+                  f"{r['wall']:.0f} s, converged {r['converged']}, E/N {r['energy_per_particle']:.2e}, "
+                  f"RMS to the first continuous {r['rms_to_continuous']:.2e}", flush=True)
     case = dict(store=str(args.store), step=args.step, eps=[eps0, target], n=pk.n, rows=rows,
+                stored_iterations=stored,  # (the run itself: one LAMMPS instance through the steps before)
                 provenance=provenance(params=dict(store=str(args.store), step=args.step, chunks=args.chunks)))
     out = Path(args.out)
     data = json.loads(out.read_text()) if out.is_file() else {"cases": []}
@@ -146,10 +173,14 @@ def plot(data, png):
 
     fig, axes = plt.subplots(1, len(data["cases"]), figsize=(5.5 * len(data["cases"]), 4), squeeze=False)
     for ax, case in zip(axes[0], data["cases"]):
-        for r in case["rows"]:
+        for i, r in enumerate(case["rows"]):
             tr = np.asarray(r["trace"], float)
             lab = "continuous (paper)" if r["chunk"] is None else f"restart every {r['chunk']:g}"
-            ax.semilogy(tr[:, 0], tr[:, 1], "o-" if r["chunk"] else "s", ms=4, label=f"{lab}: {r['iterations']:.3g} it")
+            ax.semilogy(tr[:, 0], tr[:, 1], "o-" if r["chunk"] else "s", ms=4, color=f"C{i % 10}",
+                        label=f"{lab}, start {r.get('repeat', 0)}: {r['iterations']:.3g} it")
+        if case.get("stored_iterations"):
+            ax.axvline(case["stored_iterations"], color="grey", lw=0.8, ls="--",
+                       label=f"the run itself: {case['stored_iterations']:.3g} it")
         ax.axhline(1e-11, color="k", lw=0.8, ls=":", label="tol 1e-11")
         ax.set(xlabel="FIRE iterations", ylabel="mean residual force",
                title=f"{Path(case['store']).stem}, step {case['step']} (N = {case['n']})")
