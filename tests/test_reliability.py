@@ -451,8 +451,9 @@ def test_pipeline_sample_out_of_aqs_budget_resumes_with_a_larger_one(tmp_path):
     path = tmp_path / "s.h5"
     with pytest.raises(ValueError, match="aqs_maxiter must be None.*integer >= 1, got 0"):
         sample_task(dict(task, aqs_maxiter=0), path)
-    with pytest.raises(NotConvergedError, match="maxiter = .* was used up"):
+    with pytest.raises(NotConvergedError, match="maxiter = .* was used up") as info:
         sample_task(dict(task, aqs_maxiter=int(it[1:m].max()) + 1), path)
+    assert any(f"--set aqs_maxiter={10 * (int(it[1:m].max()) + 1)}" in n for n in info.value.__notes__)
     st = Store(path, create=False)
     assert st.run_attrs("quench")["complete"] and not st.run_attrs("shear")["complete"]
     again = sample_task(task, path)

@@ -270,8 +270,19 @@ def sample_task(task: dict, path) -> dict:
         adaptive["minimizer"] = t["aqs_minimizer"]
     if t["aqs_maxiter"] is not None:
         adaptive["maxiter"] = int(t["aqs_maxiter"])
-    sh = aqs(p0_pack, t["max_strain"], t["step"], k_v=t["k_v"], tol=t["tol"], store=st, run="shear", resume=True,
-             snapshot_strains=tuple(t["snapshot_strains"]), **adaptive)
+    from .lammps_runtime import FireParams, NotConvergedError
+
+    try:
+        sh = aqs(p0_pack, t["max_strain"], t["step"], k_v=t["k_v"], tol=t["tol"], store=st, run="shear",
+                 resume=True, snapshot_strains=tuple(t["snapshot_strains"]), **adaptive)
+    except NotConvergedError as exc:
+        if "budget maxiter" in str(exc) and t["aqs_minimizer"] is None:
+            now = t["aqs_maxiter"] or FireParams.maxiter
+            exc.add_note(f"{st.path}: the steps before are stored; the same call fails the same way (the path is "
+                         f"deterministic from the sample's checkpoint). Resume it with a larger budget, task key "
+                         f"aqs_maxiter (now {now}; a scene: --set aqs_maxiter={10 * now}): a budget is not physics, "
+                         "every converged step stays bit for bit the same (docs/reliability.md)")
+        raise
     summary.update(stress_max=float(np.max(sh.stress)), n_steps=int(sh.n_steps))
     # NOTE: cpu_time (this process, LAMMPS included: it runs in-process) beside wall_time, which
     # on a shared machine measures the load as much as the work (both: this call only, not the
