@@ -252,17 +252,16 @@ def test_a_run_out_of_iteration_budget_resumes_with_a_larger_one_bit_for_bit(tmp
     assert [(c["from_step"], c["budget"]) for c in a["budget_changes"]] == [(m, dict(maxiter=1_000_000, restarts=2))]
 
 
-def test_budget_difference_is_only_for_plain_fire():
+def test_only_plain_fire_has_a_budget():
     """Only plain FIRE's maxiter/restarts are a budget; for the hybrids maxiter switches methods."""
     from dataclasses import asdict
 
     from granshear.lammps_runtime import FireParams
-    from granshear.minimizers import budget_difference, resolve_minimizer
+    from granshear.minimizers import resolve_minimizer, same_but_budget
 
     f = asdict(FireParams())
-    assert budget_difference(f, dict(f, maxiter=10)) == (True, {"maxiter": (1_000_000, 10)})
-    assert budget_difference(f, dict(f, restarts=0))[0] and budget_difference(f, f) == (True, {})
-    assert not budget_difference(f, dict(f, maxiter=10, tol=1e-12))[0]
-    assert not budget_difference(f, dict(f, min_style="cg", maxiter=10))[0]
+    assert same_but_budget(f, dict(f, maxiter=10)) and same_but_budget(f, dict(f, restarts=0)) and same_but_budget(f, f)
+    assert not same_but_budget(f, dict(f, maxiter=10, tol=1e-12))
+    assert not same_but_budget(f, dict(f, min_style="cg", maxiter=10))
     pl = asdict(resolve_minimizer("plbfgs"))
-    assert not budget_difference(pl, dict(pl, maxiter=10))[0]
+    assert not same_but_budget(pl, dict(pl, maxiter=10))

@@ -70,9 +70,8 @@ def sample_is_complete(path: Path, run: str) -> bool:
 def _check_task(path: Path, run_name: str, task: dict):
     """Refuse to reuse a stored sample made for another task: ValueError listing the keys that
     differ (the ``task`` recorded by `run_ensemble`, else the run's stored parameters)."""
-    from .store import Store
-
     from .pipeline import BUDGET_KEYS
+    from .store import Store
 
     st = Store(path, create=False)
     a = st.run_attrs(run_name)

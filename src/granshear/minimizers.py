@@ -19,7 +19,7 @@ import numpy as np
 from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
 
 __all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "resolve_minimizer", "stored_minimizer", "relax",
-           "BUDGET_FIELDS", "budget_difference"]
+           "BUDGET_FIELDS", "same_but_budget"]
 
 #: name -> one-line description of every minimiser ``minimizer=`` accepts (``None`` = the default).
 MINIMIZERS = {
@@ -151,20 +151,18 @@ def stored_minimizer(d: dict) -> dict:
 #: converges within a smaller budget does so identically (same iterations, bit for bit) with a
 #: larger one, since LAMMPS' FIRE trajectory does not depend on its iteration limit and a fresh
 #: restart follows only an unconverged attempt. A stored run may therefore be resumed with another
-#: budget (`budget_difference`); the hybrids (newton, plbfgs, cg) use maxiter to switch methods,
+#: budget (`same_but_budget`); the hybrids (newton, plbfgs, cg) use maxiter to switch methods,
 #: so for them it stays part of the run's identity.
 BUDGET_FIELDS = ("maxiter", "restarts")
 
 
-def budget_difference(stored: dict, requested: dict):
-    """``(same, changes)`` for two stored-form minimiser dicts (`stored_minimizer`): ``same`` is
-    True when they agree on everything but `BUDGET_FIELDS` and both are plain FIRE; ``changes``
-    maps each budget field that differs to ``(stored, requested)`` (empty when equal)."""
+def same_but_budget(stored: dict, requested: dict) -> bool:
+    """True when two stored-form minimiser dicts (`stored_minimizer`) are both plain FIRE and
+    agree on everything but `BUDGET_FIELDS`."""
     plain = all(not any(k.startswith(pre) for k in d) and d.get("min_style") == "fire"
                 for d in (stored, requested) for pre in _PARAM_CLASSES)
     rest = lambda d: {k: v for k, v in d.items() if k not in BUDGET_FIELDS}  # noqa: E731
-    changes = {k: (stored.get(k), requested.get(k)) for k in BUDGET_FIELDS if stored.get(k) != requested.get(k)}
-    return plain and rest(stored) == rest(requested), changes
+    return plain and rest(stored) == rest(requested)
 
 
 def resolve_minimizer(minimizer=None, **fire) -> FireParams:

@@ -25,9 +25,10 @@ RECENT_STEPS = 20
 def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     """The state of one sample store: ``stage`` ("finished", "shear", "quench" (stored),
     "quench/queued" (swap MC done: quenching, as a quench is stored when it ends, or waiting for a
-    worker), "swap MC" or "created"), and for a shear its ``strain``, ``max_strain``, ``steps``, ``aqs_hours`` (wall so
-    far), ``recent_seconds_per_step``, ``unjammed_now`` (last P < 1e-8) and ``remaining_hours``; ``written_minutes_ago`` (the store's last write: a worker that
-    recomputes a sample from its last checkpoint writes nothing new for a while)."""
+    worker), "swap MC" or "created"), and for a shear its ``strain``, ``max_strain``, ``steps``,
+    ``aqs_hours`` (wall so far), ``recent_seconds_per_step``, ``unjammed_now`` (last P < 1e-8) and
+    ``remaining_hours``; ``written_minutes_ago`` (the store's last write: a worker that recomputes a
+    sample from its last checkpoint writes nothing new for a while)."""
     from .analysis.curves import P_UNJAM
     from .store import Store
 

@@ -20,6 +20,7 @@ import time
 import tomllib
 from pathlib import Path
 
+from .pipeline import BUDGET_KEYS
 from .provenance import provenance, to_jsonable
 
 __all__ = ["scene_parser", "resolve_params", "prepare_out", "write_report", "format_cost"]
@@ -138,9 +139,9 @@ def _checked(new: dict, known: dict, where: str) -> dict:
     return new
 
 
-#: scene parameters that bound the effort, never the result (`granshear.pipeline.BUDGET_KEYS`):
-#: a run folder may be resumed with other values (params.json records each change)
-BUDGET_PARAMS = ("aqs_maxiter",)
+#: scene parameters that bound the effort, never the result (the sample tasks' keys of the same
+#: names): a run folder may be resumed with other values (params.json records each change)
+BUDGET_PARAMS = BUDGET_KEYS
 
 
 def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:

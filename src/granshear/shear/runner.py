@@ -15,7 +15,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..lammps_runtime import LammpsSession
-from ..minimizers import BUDGET_FIELDS, budget_difference, relax, stored_minimizer
+from ..minimizers import BUDGET_FIELDS, relax, same_but_budget, stored_minimizer
 from ..packing import Packing
 from ..provenance import provenance, to_jsonable
 from .path import total_strain
@@ -122,7 +122,7 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
         if isinstance(d.get("minimizer"), dict):
             d["minimizer"] = stored_minimizer(d["minimizer"])
     mo, mn = old.get("minimizer"), new_cmp.get("minimizer")
-    budget_only = isinstance(mo, dict) and isinstance(mn, dict) and budget_difference(mo, mn)[0]
+    budget_only = isinstance(mo, dict) and isinstance(mn, dict) and same_but_budget(mo, mn)
     if budget_only:  # another iteration budget only: every converged step is the same (BUDGET_FIELDS)
         new_cmp["minimizer"] = mo
     if old != new_cmp:
