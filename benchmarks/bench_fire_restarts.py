@@ -3,17 +3,17 @@ stored AQS step that is expensive (an unjamming step near jamming). Cost: FIRE i
 and wall time, side by side in one process; error: the end state against the continuous run's
 (mean force, E/N, P, sigma, RMS displacement of the particles).
 
-Measured first (2026-12-17): the iteration count of such a step is chaotic. The run itself (one
-LAMMPS instance through the steps before) needed 2.37e6 iterations; the same start state in a
-fresh LAMMPS instance (forces summed in another order: round-off) 0.89e6. So a single start
-state compares round-off, not methods: ``--repeats`` runs every method from several start
-states, the first as rebuilt and the others displaced by ``--jitter`` (1e-12).
-
 Why: the central run's P0 = 1e-2, phi_g = 0.64, seed-3 sample has a step (eps 0.002 -> 0.0025)
 whose continuous FIRE did not reach the paper's mean force of 1e-11 within 10^6 iterations
-(`NotConvergedError`); with 10^7 it needed 2.37e6. Unjammed steps are 0-10 % of a near-jamming
+(`NotConvergedError`); with 10^7 it needed 1 000 387. Unjammed steps are 0-10 % of a near-jamming
 curve's steps and 27-38 % of its cost (pipeline's cost NOTE). A restart throws the inertia
 away; in a state that is unjamming (E/N -> 0) that inertia may only make FIRE oscillate.
+
+Why several start states: the iteration count of such a step moves by ~10 % with round-off.
+The run itself (one LAMMPS instance through the steps before) needed 1 000 387 iterations. The
+same start state in a fresh LAMMPS instance, which sums forces in another order, needed 892 147.
+So ``--repeats`` runs every method from several start states: the first as rebuilt, the
+others displaced by ``--jitter`` (1e-12).
 
 How: the step's start state is rebuilt from the run's last checkpoint before it by replaying the
 run's own steps (`granshear.shear.aqs`, same step and minimiser), and the replay is checked
@@ -23,7 +23,8 @@ than ``chunk`` iterations; this measures whether it would pay, not a setting to 
 
     python benchmarks/bench_fire_restarts.py --store runs/fig3_central/samples/P0.01_phig0.64_s3.h5 --step 5
 writes benchmarks/results/bench_fire_restarts.json (one case per store and step) and
-bench_fire_restarts.png.
+bench_fire_restarts.png, and keeps the rebuilt start state in bench_fire_restarts_starts.h5: a
+rerun reads it from there, since the run's checkpoint moves on (every 50 steps).
 """
 from __future__ import annotations
 
