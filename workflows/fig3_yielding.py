@@ -39,7 +39,7 @@ PRESETS = {
     "small": dict(n=64, d=3, phi_g=[0.55, 0.60, 0.62], p0=[1e-2, 10.0], samples=2, sweeps=2000, max_strain=0.3,
                   step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-3, dphi_min=1e-5, dphi_p=1e-4,
                   tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                 aqs_maxiter=1_000_000),
+                  aqs_maxiter=1_000_000),
     # demo: swap_window = 0.2 (restricted swaps, same equilibrium, ~2x faster relaxation; docs/swapmc.md)
     "demo": dict(n=256, d=3, phi_g=[0.58, 0.61, 0.63], p0=[1e-2, 10.0], samples=3, sweeps=300000, swap_window=0.2,
                  max_strain=0.2, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
@@ -53,7 +53,7 @@ PRESETS = {
     "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000,
                   swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                 aqs_maxiter=1_000_000),
+                  aqs_maxiter=1_000_000),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session
     # on 2 cores and resumable. Swap MC: min_tau = 3, i.e. every preparation runs in chunks until
     # it covers >= 3 tau_alpha measured from its own F_s AND its Z is stationary over the last two
@@ -69,11 +69,11 @@ PRESETS = {
                     sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
                     step=[5e-4, 2e-3], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
                     dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                 aqs_maxiter=1_000_000),
+                    aqs_maxiter=1_000_000),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
                   sweeps=100000, max_strain=0.5, step=1e-4, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                 aqs_maxiter=1_000_000),
+                  aqs_maxiter=1_000_000),
 }
 
 
