@@ -127,7 +127,6 @@ def stored_run(store, run, run_params, packing, resume, overwrite, kind=None):
         new_cmp["minimizer"] = mo
     if old != new_cmp:
         diff = sorted(k for k in set(old) | set(new_cmp) if old.get(k) != new_cmp.get(k))
-        mo, mn = old.get("minimizer"), new_cmp.get("minimizer")
         if "minimizer" in diff and isinstance(mo, dict) and isinstance(mn, dict):
             diff[diff.index("minimizer")] = "minimizer (" + ", ".join(
                 f"{k}: stored {mo.get(k)!r}, requested {mn.get(k)!r}"
