@@ -1,6 +1,7 @@
 """Workflow plumbing: presets < TOML < --set, parameters stored and checked on re-runs, report;
 the per-sample pipeline reuses finished stages."""
 import json
+import time
 
 import numpy as np
 import pytest
@@ -45,7 +46,8 @@ def test_params_stored_and_rerun_with_other_params_refused(tmp_path):
     prepare_out(tmp_path / "o", dict(n=64, preset="small", samples=3))
     prepare_out(tmp_path / "o", dict(n=64, preset="small", samples=2))
     stored = json.loads((out / "params.json").read_text())
-    assert stored["params"]["samples"] == 2 and stored["count_changes"][-1] == {"samples": [3, 2]}
+    assert stored["params"]["samples"] == 2 and stored["count_changes"][-1]["samples"] == [3, 2]
+    assert time.strptime(stored["count_changes"][-1]["time"], "%Y-%m-%dT%H:%M:%SZ")  # when it was asked
     with pytest.raises(SystemExit, match="other parameters.*'n'"):
         prepare_out(tmp_path / "o", dict(n=65, preset="small", samples=2))
     assert json.loads((out / "params.json").read_text())["params"]["n"] == 64  # nothing lost
@@ -57,7 +59,7 @@ def test_params_stored_and_rerun_with_other_params_refused(tmp_path):
     stored = json.loads((out / "params.json").read_text())
     assert stored["params"]["aqs_maxiter"] == 10_000_000 and len(stored["budget_changes"]) == 1
     assert stored["budget_changes"][0]["aqs_maxiter"] == [None, 10_000_000] and "time" in stored["budget_changes"][0]
-    assert stored["count_changes"][-1] == {"samples": [3, 2]}
+    assert stored["count_changes"][-1]["samples"] == [3, 2] and len(stored["count_changes"]) == 2
     rep = write_report(out, "T", {"n": 64}, [("A", "text", [], [dict(a=1.0, b="x")])])
     assert "| a | b |" in rep.read_text()
 

@@ -176,13 +176,12 @@ def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:
                              "use another --out (finished samples are reused only for identical parameters)")
         if diff:
             stored["params"] = {**old, **{k: clean[k] for k in diff}}
-            counts = {k: list(v) for k, v in diff.items() if k in count_keys}
-            budget = {k: list(v) for k, v in diff.items() if k in BUDGET_PARAMS}
-            if counts:
-                stored.setdefault("count_changes", []).append(counts)
-            if budget:
-                stored.setdefault("budget_changes", []).append(
-                    dict(budget, time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
+            now = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+            for name, keys in (("count_changes", tuple(count_keys)), ("budget_changes", BUDGET_PARAMS)):
+                change = {k: list(v) for k, v in diff.items() if k in keys}
+                if change:
+                    # (each entry: {key: [old, new], ..., "time": when the resume asked for it})
+                    stored.setdefault(name, []).append(dict(change, time=now))
             tmp = pf.with_suffix(".json.tmp")
             tmp.write_text(json.dumps(stored, indent=1))
             tmp.replace(pf)
