@@ -235,6 +235,9 @@ def test_fig3_prepare_only_makes_the_preparations_the_run_then_reuses(tmp_path):
         st = Store(tmp_path / "run" / "samples" / f"P{p0}_phig0.5_s0.h5", create=False)
         a = st.run_attrs("swapmc")
         assert a["copied_from"] == str(prep) and a["provenance"]["time"] == t_prep and st.run_attrs("sample")["complete"]
+    # the report's cost section counts the one preparation the two samples share once
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "## Cost" in report and "The 2 samples and their 1 preparations took" in report
 
 
 def test_fig3_pressure_columns():

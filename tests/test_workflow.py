@@ -347,6 +347,53 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "1 finished of 4 planned, 2 under way" in text and "1 not started" in text
     assert text.count(" min ago") == 2  # (the two samples under way)
+    # the work stored so far: a's stages and b's shear (b has no swap MC), the preparation a and c share counted once
+    assert s["cost"]["preparations"] == 1 and "work stored so far:" in text
+    b_aqs = float(np.sum(Store(out / "samples" / "b.h5", create=False).read_log("shear")["wall_time"][1:]))
+    a_aqs = float(np.sum(done.read_log("shear")["wall_time"][1:]))
+    assert s["cost"]["aqs_hours"] == pytest.approx((a_aqs + b_aqs) / 3600)
     assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")} == before
     with pytest.raises(FileNotFoundError, match="no samples/"):
         run_status(tmp_path)
+
+
+def test_cost_of_a_run_folder_counts_every_stage_once(tmp_path):
+    """granshear.runstatus.sample_cost: the AQS cost is the sum of the stored steps' wall times,
+    the quench's and the swap MC's are the runs' own; cost_summary counts a preparation shared by
+    two samples once, its parts add up to the core-hours, and the wall on W workers is core / W
+    (W < 1 refused by name). fig3_yielding's cost table counts the preparation in each group."""
+    import importlib.util
+    from pathlib import Path
+
+    from granshear.runstatus import cost_summary, sample_cost
+
+    base = dict(n=32, d=3, phi_g=0.50, sweeps=400, seed=1, max_strain=0.004, step=2e-3, dphi0=1e-3, dphi_min=1e-5,
+                dphi_p=1e-3)
+    sample_task(dict(base, key="a"), tmp_path / "a.h5")
+    done = Store(tmp_path / "a.h5", create=False)
+    other = Store(tmp_path / "b.h5")  # a second sample sharing a's preparation (as a P0 = 10 one would)
+    other.create_run("sample", "sample", dict(base))
+    for name in (r for r in done.runs() if r.startswith("swapmc")):
+        other.copy_run_from(done, name)
+    a, b = sample_cost(tmp_path / "a.h5"), sample_cost(tmp_path / "b.h5")
+    lg = done.read_log("shear")
+    assert a["aqs_seconds"] == pytest.approx(float(np.sum(lg["wall_time"][1:]))) and a["aqs_steps"] == 2
+    assert a["aqs_iterations"] == int(np.sum(lg["iterations"][1:])) > 0
+    assert a["quench_seconds"] > 0
+    assert a["quench_seconds"] == pytest.approx(done.run_attrs("quench")["provenance"]["wall_time"])
+    assert a["quench_minimizations"] >= 1 and a["swapmc_seconds"] > 0
+    assert b["prep"] == a["prep"] == "a.h5" and b["swapmc_seconds"] == a["swapmc_seconds"]
+    assert "aqs_seconds" not in b and "quench_seconds" not in b
+    tot = cost_summary([a, b], workers=2)
+    assert tot["preparations"] == 1 and tot["swapmc_hours"] == pytest.approx(a["swapmc_seconds"] / 3600)
+    assert tot["core_hours"] == pytest.approx(tot["swapmc_hours"] + tot["quench_hours"] + tot["aqs_hours"])
+    assert tot["aqs_hours"] == pytest.approx(a["aqs_seconds"] / 3600)
+    assert tot["wall_hours"] == pytest.approx(tot["core_hours"] / 2)
+    with pytest.raises(ValueError, match="workers"):
+        cost_summary([a], workers=0)
+    spec = importlib.util.spec_from_file_location("fig3", Path(__file__).parents[1] / "workflows" / "fig3_yielding.py")
+    fig3 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fig3)
+    rows, text = fig3.cost_table({(1e-2, 0.5): [a], (10.0, 0.5): [b]}, workers=2)
+    assert [r["samples"] for r in rows] == ["1", "1"] and f"{tot['core_hours']:.1f} core-hours" in text
+    assert float(rows[0]["core-h"]) == pytest.approx(tot["core_hours"], abs=0.006)

@@ -231,6 +231,42 @@ def summary_table(rows) -> list:
     return out
 
 
+def cost_table(costs_by_group: dict, workers: int) -> tuple:
+    """The measured cost of the samples analysed: one row per (P0, phi_g) (swap MC per preparation,
+    quench and AQS per sample: mean and range in minutes, AQS seconds per step and FIRE iterations
+    per step, the group's core-hours with each preparation counted once) and the text with the
+    totals (`granshear.runstatus.cost_summary`). ``costs_by_group``: {(p0, phi_g): [sample_cost]}."""
+    from granshear.runstatus import cost_summary
+
+    def mrange(v, scale=60.0, fmt=".3g"):
+        v = np.array([x for x in v if x is not None], float) / scale
+        return "–" if not v.size else f"{v.mean():{fmt}} ({v.min():{fmt}}–{v.max():{fmt}})"
+
+    rows = []
+    for (p0, pg), cs in sorted(costs_by_group.items()):
+        preps = {c.get("prep", c["store"]): c.get("swapmc_seconds") for c in cs}
+        steps = sum(c.get("aqs_steps", 0) for c in cs)
+        aqs = sum(c.get("aqs_seconds", 0.0) for c in cs)
+        rows.append({"P0": f"{p0:g}", "φg": f"{pg:g}", "samples": str(len(cs)),
+                     "swap MC min per preparation": mrange(preps.values()),
+                     "quench min": mrange([c.get("quench_seconds") for c in cs]),
+                     "minimisations per quench": mrange([c.get("quench_minimizations") for c in cs], 1.0, ".0f"),
+                     "AQS min": mrange([c.get("aqs_seconds") for c in cs]),
+                     "AQS s per step": f"{aqs / steps:.3g}" if steps else "–",
+                     "FIRE iterations per step": f"{sum(c.get('aqs_iterations', 0) for c in cs) / steps:.3g}"
+                     if steps else "–",
+                     "core-h": f"{cost_summary(cs)['core_hours']:.2f}"})
+    tot = cost_summary([c for cs in costs_by_group.values() for c in cs], workers)
+    text = (f"Measured, read from the stores (wall seconds of the worker that made each stage; AQS: the sum of "
+            f"the stored steps, so work lost to an interruption and recomputed is not counted). The "
+            f"{tot['samples']} samples and their {tot['preparations']} preparations took "
+            f"**{tot['core_hours']:.1f} core-hours** (swap MC {tot['swapmc_hours']:.1f}, quench "
+            f"{tot['quench_hours']:.1f}, AQS {tot['aqs_hours']:.1f}): {tot['wall_hours']:.1f} h on {workers} busy "
+            "worker(s). A preparation is shared by the samples of one (phi_g, seed) at both P0: counted once in "
+            "the total, in full in each group's core-h.")
+    return rows, text
+
+
 PRESSURE_COLUMNS = ("P_end", "P_end_err", "n_unjammed", "unjam_eps", "rejam_eps")
 
 
@@ -310,11 +346,15 @@ def main(argv=None):
         tasks = with_shared_preps(tasks, out, run)
         summaries = run(sample_task, tasks, out / "samples", "sample")
         print(f"samples done in {time.perf_counter() - t0:.0f} s")
-    groups = {}
+    from granshear.runstatus import sample_cost
+
+    groups, costs = {}, {}
     for t in tasks:
-        st = Store(out / "samples" / f"{t['key']}.h5", create=False)
+        path = out / "samples" / f"{t['key']}.h5"
+        st = Store(path, create=False)
         lg = st.read_log("shear")
         groups.setdefault((t["p0"], t["phi_g"]), []).append((lg["strain"], lg["stress"], lg["pressure"]))
+        costs.setdefault((t["p0"], t["phi_g"]), []).append(sample_cost(path))
     results = {key: dict(analyse_group([c[:2] for c in cs], p), **pressure_columns(cs),
                          **nu_window_scan([c[:2] for c in cs], p)) for key, cs in groups.items()}
     figs = plot(results, p, out)
@@ -337,6 +377,7 @@ def main(argv=None):
         w.writeheader()
         w.writerows(rows)
     verdict = claim(rows)
+    cost_rows, cost_text = cost_table(costs, workers)
     (out / "summary.json").write_text(json.dumps(dict(rows=rows, verdict=verdict), indent=1))
     write_report(out, "Fig. 3 — yielding and non-linear elasticity", p, [
         ("Stress–strain curves", "Average over samples (shaded: standard error); fits sigma ~ eps^nu (dashed) in "
@@ -360,6 +401,7 @@ def main(argv=None):
          " (closing at sigma < x sigma_max as the paper's): near jamming, curves that unjam and re-jam put their "
          "re-jamming rise into an early window. Columns nu_from<eps> of the table; their slopes are in the verdict.",
          [plot_nu_window(results, p, out)]),
+        ("Cost", cost_text, [], cost_rows),
         ("Pressure under shear (constant volume)", "Average P(eps) per group (shaded: SEM); dotted: P0; dashed: "
          "the unjamming criterion P < 1e-8. Table columns P_end, n_unjammed, unjam_eps, rejam_eps.",
          [plot_pressure(groups, p, out)]),

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["sample_status", "run_status", "format_status"]
+__all__ = ["sample_status", "sample_cost", "cost_summary", "run_status", "format_status"]
 
 #: steps whose mean wall time extrapolates a shear under way
 RECENT_STEPS = 20
@@ -70,6 +70,57 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     return d
 
 
+def sample_cost(path) -> dict:
+    """What one finished (or partly made) sample store cost, stage by stage, in wall seconds of
+    the worker that made it: ``swapmc_seconds`` (the chain's ``cost_wall_time``, or a fixed-sweeps
+    run's ``wall_time``, its last call's; ``prep``: the
+    preparation it was copied from, shared by the samples of one seed), ``quench_seconds`` and
+    ``quench_minimizations``, ``aqs_seconds`` (the sum of the stored steps' wall times: the work the
+    curve needed, without steps lost to an interruption and recomputed; a run result's own
+    ``wall_time`` is its last call's only), ``aqs_steps`` and ``aqs_iterations``."""
+    from .store import Store
+
+    st = Store(path, create=False)
+    runs = st.runs()
+    d = dict(store=Path(path).name)
+    if "swapmc" in runs:
+        a = st.run_attrs("swapmc")
+        r = a.get("result", {})
+        # (a chain run by tau_alpha stores its chunks' own cost; a fixed-sweeps run its call's wall)
+        d["swapmc_seconds"] = r.get("cost_wall_time", r.get("wall_time"))
+        d["prep"] = Path(a["copied_from"]).name if a.get("copied_from") else d["store"]
+    if "quench" in runs:
+        a = st.run_attrs("quench")
+        pv = a.get("provenance", {})
+        d.update(quench_seconds=pv.get("wall_time", a.get("result", {}).get("wall_time")),
+                 quench_minimizations=pv.get("convergence", {}).get("n_minimizations"))
+    if "shear" in runs:
+        lg = st.read_log("shear")
+        w = np.asarray(lg.get("wall_time", []), float)[1:]
+        it = np.asarray(lg.get("iterations", []), float)[1:]
+        d.update(aqs_seconds=float(w.sum()), aqs_steps=int(w.size), aqs_iterations=int(it.sum()))
+    st.close()
+    return d
+
+
+def cost_summary(costs, workers: int = 1) -> dict:
+    """Totals over `sample_cost` rows: ``core_hours`` (each preparation counted once however many
+    samples share it), its split ``swapmc_hours``, ``quench_hours``, ``aqs_hours``, and
+    ``wall_hours`` = core_hours / ``workers`` (what the work takes on that many busy workers, not
+    the calendar time of a run stopped and resumed across sessions)."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    preps = {}
+    for c in costs:
+        if c.get("swapmc_seconds") is not None:
+            preps[c.get("prep", c["store"])] = float(c["swapmc_seconds"])
+    h = dict(swapmc_hours=sum(preps.values()) / 3600,
+             quench_hours=sum(float(c.get("quench_seconds") or 0.0) for c in costs) / 3600,
+             aqs_hours=sum(float(c.get("aqs_seconds") or 0.0) for c in costs) / 3600)
+    core = sum(h.values())
+    return dict(h, core_hours=core, wall_hours=core / workers, samples=len(costs), preparations=len(preps))
+
+
 def _planned(params: dict):
     """Samples the scene plans: samples x phi_g x p0 where the parameters say so, else None."""
     try:
@@ -83,7 +134,8 @@ def _planned(params: dict):
 
 def run_status(folder) -> dict:
     """``rows`` (`sample_status` of every store in ``folder``/samples) and a summary: ``planned``
-    (from params.json where it says), ``finished``, ``under_way``, ``remaining_hours_under_way``."""
+    (from params.json where it says), ``finished``, ``under_way``, ``remaining_hours_under_way``,
+    ``cost`` (`cost_summary` of the work stored so far, finished samples and those under way)."""
     folder = Path(folder)
     if not (folder / "samples").is_dir():
         raise FileNotFoundError(f"{folder} is not a run folder of a scene (no samples/ in it)")
@@ -94,7 +146,7 @@ def run_status(folder) -> dict:
     rows = [sample_status(p) for p in sorted((folder / "samples").glob("*.h5"))]
     busy = [r for r in rows if r["stage"] != "finished"]
     return dict(folder=str(folder), rows=rows, planned=_planned(params), finished=len(rows) - len(busy),
-                under_way=len(busy),
+                under_way=len(busy), cost=cost_summary([sample_cost(p) for p in sorted((folder / "samples").glob("*.h5"))]),
                 remaining_hours_under_way=float(sum(r.get("remaining_hours", 0.0) for r in busy)))
 
 
@@ -123,4 +175,8 @@ def format_status(s: dict) -> str:
                  + f", {s['under_way']} under way (~{s['remaining_hours_under_way']:.1f} h of shear left at their"
                  f" last {RECENT_STEPS} steps' pace: near jamming a rough figure)"
                  + (f", {planned - len(s['rows'])} not started" if planned and planned > len(s["rows"]) else ""))
+    if "cost" in s:
+        c = s["cost"]
+        lines.append(f"work stored so far: {c['core_hours']:.1f} core-hours (swap MC {c['swapmc_hours']:.1f}, quench "
+                     f"{c['quench_hours']:.1f}, AQS {c['aqs_hours']:.1f}; {c['preparations']} preparations counted once)")
     return "\n".join(lines)
