@@ -89,11 +89,9 @@ def sample_cost(path) -> dict:
         # (a chain run by tau_alpha stores its chunks' own cost; a fixed-sweeps run its call's wall)
         d["swapmc_seconds"] = r.get("cost_wall_time", r.get("wall_time"))
         d["prep"] = Path(a["copied_from"]).name if a.get("copied_from") else d["store"]
-    if "quench" in runs:
-        a = st.run_attrs("quench")
-        pv = a.get("provenance", {})
-        d.update(quench_seconds=pv.get("wall_time", a.get("result", {}).get("wall_time")),
-                 quench_minimizations=pv.get("convergence", {}).get("n_minimizations"))
+    if "quench" in runs and st.run_attrs("quench").get("complete"):
+        q = st.run_attrs("quench")["result"]
+        d.update(quench_seconds=q.get("wall_time"), quench_minimizations=q.get("n_minimizations"))
     if "shear" in runs:
         lg = st.read_log("shear")
         w = np.asarray(lg.get("wall_time", []), float)[1:]
