@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from granshear.analysis.curves import P_UNJAM
-from granshear.runstatus import sample_cost
 from granshear.store import Store
 
 ROOT = Path(__file__).resolve().parent
@@ -52,16 +51,16 @@ def sample_costs(path: Path) -> dict:
     t = st.run_attrs("sample")["params"] if "sample" in runs else {}
     row = dict(store=str(path), n=t.get("n"), p0=t.get("p0"), phi_g=t.get("phi_g"), step=t.get("step"),
                finished=bool("sample" in runs and st.run_attrs("sample").get("complete")))
-    c = sample_cost(path)  # (the stages' totals, as `granshear status` and the scenes' reports give them)
-    if c.get("quench_seconds") is not None:
-        row.update(quench_minimizations=c["quench_minimizations"], quench_wall=c["quench_seconds"],
-                   quench_seconds_per_minimization=c["quench_seconds"] / max(c["quench_minimizations"], 1))
-    if c.get("aqs_steps"):
+    if "quench" in runs and st.run_attrs("quench").get("complete"):
+        q = st.run_attrs("quench")["result"]
+        row.update(quench_minimizations=q["n_minimizations"], quench_wall=q["wall_time"],
+                   quench_seconds_per_minimization=q["wall_time"] / max(q["n_minimizations"], 1))
+    if "shear" in runs:
         lg = st.read_log("shear")
         if len(lg.get("strain", [])) > 1:
             w, p, it = lg["wall_time"][1:], lg["pressure"][1:], lg["iterations"][1:]
             jam = p > UNJAMMED_P
-            row.update(aqs_steps=c["aqs_steps"], aqs_strain=float(lg["strain"][-1]), aqs_wall=c["aqs_seconds"],
+            row.update(aqs_steps=int(len(w)), aqs_strain=float(lg["strain"][-1]), aqs_wall=float(w.sum()),
                        aqs_seconds_per_step=float(w.mean()),
                        aqs_seconds_per_step_jammed=float(w[jam].mean()) if jam.any() else None,
                        aqs_seconds_per_step_unjammed=float(w[~jam].mean()) if (~jam).any() else None,

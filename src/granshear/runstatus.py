@@ -141,10 +141,11 @@ def run_status(folder) -> dict:
     if (folder / "params.json").is_file():
         raw = json.loads((folder / "params.json").read_text())
         params = raw.get("params", raw) if isinstance(raw, dict) else {}
-    rows = [sample_status(p) for p in sorted((folder / "samples").glob("*.h5"))]
+    paths = sorted((folder / "samples").glob("*.h5"))
+    rows = [sample_status(p) for p in paths]
     busy = [r for r in rows if r["stage"] != "finished"]
     return dict(folder=str(folder), rows=rows, planned=_planned(params), finished=len(rows) - len(busy),
-                under_way=len(busy), cost=cost_summary([sample_cost(p) for p in sorted((folder / "samples").glob("*.h5"))]),
+                under_way=len(busy), cost=cost_summary([sample_cost(p) for p in paths]),
                 remaining_hours_under_way=float(sum(r.get("remaining_hours", 0.0) for r in busy)))
 
 
