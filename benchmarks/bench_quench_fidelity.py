@@ -55,14 +55,12 @@ P0 = 10.0
 MAX_STRAIN = 0.2
 #: the central run's AQS steps per P0 (atlas-certified: docs/aqs_fidelity.md)
 STEPS = {1e-2: 5e-4, 10.0: 2e-3}
-STEP = STEPS[P0]
 #: per study: the P0 it shears at, the values (the first is the reference, the paper's) and the
 #: quench's start (the jammed packing at phi_j, or the swap-MC state)
 STUDIES = {
     "dphi_p": dict(p0=(P0,), values=(1e-5, 3e-5, 1e-4, 3e-4, 1e-3), start="jammed"),
     "dphi0": dict(p0=(10.0, 1e-2), values=(1e-4, 3e-4, 1e-3), start="swapmc"),
 }
-DPHI_P = STUDIES["dphi_p"]["values"]
 
 
 def variant_key(phi_g, seed, value, study="dphi_p", p0=P0) -> str:
