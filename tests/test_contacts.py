@@ -9,8 +9,10 @@ from granshear.quench import quench
 
 @pytest.fixture(scope="module")
 def isotropic():
-    # dphi_p = 2e-4 (not 1e-5): only an isotropic, well-connected packing is needed here
-    return quench(random_packing(200, 3, 0.62, seed=4), 0.3, dphi0=1e-3, dphi_min=1e-5, dphi_p=2e-4).packing
+    # coarse steps and no refinement on P0 (it ends at P = 0.58): only an isotropic, well-connected
+    # jammed packing is needed here (~590 contacts); 17 minimisations instead of the paper's ~10^3
+    return quench(random_packing(200, 3, 0.62, seed=4), 0.3, dphi0=1e-2, dphi_min=1e-4, dphi_p=1e-3,
+                  p_rtol=None).packing
 
 
 def _affine_shear(p, eps):

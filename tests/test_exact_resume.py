@@ -174,7 +174,8 @@ def test_quickstart_killed_and_rerun_is_the_same_curve(tmp_path):
     """The issue's reproduction, smaller: the quickstart (N = 48 here) killed after its step-50
     checkpoint (at step 53 of 55) and rerun with the same --out gives the uninterrupted curve bit for
     bit."""
-    args = ["--preset", "one", "--set", "n=48", "--set", "sweeps=300", "--set", "max_strain=0.055", "--set", "step=1e-3"]
+    args = ["--preset", "one", "--set", "n=48", "--set", "sweeps=300", "--set", "max_strain=0.055", "--set", "step=1e-3",
+            "--set", "dphi0=1e-3", "--set", "dphi_min=1e-5"]  # a coarser jamming search: the resume is the point
     script = ROOT / "workflows" / "quickstart.py"
     env = dict(os.environ, MPLBACKEND="Agg")
     a = subprocess.run([sys.executable, str(script), *args, "--out", str(tmp_path / "A")], capture_output=True,

@@ -212,14 +212,15 @@ def test_friction_lowers_the_jamming_fraction():
 
 
 def test_pipeline_small_into_store(tmp_path):
-    """The whole SM S8 chain at N = 24 (1 cycle of eps_max = 0.01, coarse steps, P0 = 0.1) writes
-    a complete 'frictional_aqs' run: AQS log from eps = 0 to 0.02, P0 within 10 %, phi_J recorded."""
+    """The whole SM S8 chain at N = 24 (compression from 0.78 to 0.83, 1 cycle of eps_max = 0.01,
+    coarse steps, P0 = 0.1) writes a complete 'frictional_aqs' run: AQS log from eps = 0 to 0.02,
+    P0 within 10 %, phi_J recorded (measured 0.818)."""
     from granshear.frictional.pipeline import prepare_and_shear
     from granshear.frictional.protocols import LOG_COLUMNS, preset
     from granshear.store import Store
 
     pr = preset("small", n=24, cycles=1, strain_max=0.01, anneal_step=2e-3, max_strain=0.02, shear_step=2e-3, p0=1e-1,
-                fine_step=None)
+                fine_step=None, phi_start=0.78, phi_compress=0.83)
     out = prepare_and_shear(pr, seed=0, store=tmp_path / "f.h5", run="fr")
     st = Store(tmp_path / "f.h5", create=False)
     a = st.run_attrs("fr")
@@ -230,7 +231,7 @@ def test_pipeline_small_into_store(tmp_path):
     assert abs(log["pressure"][0] - 0.1) <= 0.1 * 0.1 + 1e-12
     assert np.all(log["mean_force"][1:] < 5e-9 * (1 + 1e-3))
     assert log["stress"][-1] > log["stress"][0]                     # the packing resists the shear
-    assert 0.7 < a["result"]["phi_J"] < 0.845
+    assert 0.78 < a["result"]["phi_J"] < 0.83
     assert {"initial", "annealed", "final"} <= set(st.run_packings("fr"))
     assert st.read_run_packing("fr", "final").info["strain"] == pytest.approx(0.02)
     assert out["stages"]["anneal"]["cycle"].max() == 0
