@@ -8,6 +8,7 @@ stages made with other parameters (pipeline, ensemble). See docs/reliability.md.
 """
 import contextlib
 import io
+import json
 import math
 import os
 import signal
@@ -247,6 +248,78 @@ def test_open_run_keeps_the_lock_until_finished_or_closed(tmp_path):
     st.close()  # gives the lock up with the run left open (resumable by anyone)
     assert subprocess.run(one[:-1] + ["v"], timeout=60).returncode == 0
     assert sorted(st.packings()) == ["v0", "w0"] and not Path(str(path) + ".lock").exists()
+
+
+def test_writer_of_a_store_is_told_alive_or_gone(tmp_path):
+    """`storelock.writer` (read-only): no lock file -> {}; this process writing a run -> alive,
+    its pid and run; a killed writer's record -> not alive; a record from another host -> None
+    (cannot tell); this pid with a record older than the process (a reused pid) -> not alive.
+    `Store.resume_run` takes the killed run up: alive again, this pid, a second writer refused."""
+    from granshear.storelock import lock_path, writer
+
+    path = tmp_path / "s.h5"
+    st = Store(path)
+    st.write_packing("a", random_packing(8, 3, 0.3, seed=1))
+    assert writer(path) == {}
+    st.create_run("mine", "test", {})
+    w = writer(path)
+    assert w["alive"] is True and w["pid"] == os.getpid() and w["runs"] == ["mine"]
+    st.finish_run("mine", {})
+    assert writer(path) == {}  # (let go: the file is removed)
+    child = subprocess.Popen([sys.executable, "-c", _HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "holding"
+    assert writer(path)["alive"] is True and writer(path)["pid"] == child.pid
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    before = lock_path(path).read_bytes()
+    w = writer(path)
+    assert w["alive"] is False and w["pid"] == child.pid and w["runs"] == ["r"]
+    assert lock_path(path).read_bytes() == before  # nothing written
+    st.resume_run("r")
+    w = writer(path)
+    assert w["alive"] is True and w["pid"] == os.getpid() and w["runs"] == ["r"]
+    one = [sys.executable, "-c", _WRITER.replace("range(15)", "range(1)"), str(path), "w"]
+    r = subprocess.run(one, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "StoreLockedError" in r.stderr
+    st.finish_run("r", {})
+    with pytest.raises(ValueError, match="run 'r' is complete: nothing to resume"):
+        st.resume_run("r")
+    other = tmp_path / "t.h5"
+    lock_path(other).write_text(json.dumps(dict(pid=os.getpid(), host="elsewhere", runs=["x"],
+                                                since="2026-01-01T00:00:00+0000")))
+    assert writer(other)["alive"] is None
+    lock_path(other).write_text(json.dumps(dict(pid=os.getpid(), host=__import__("socket").gethostname(),
+                                                runs=["x"], since="2000-01-01T00:00:00+0000")))
+    assert writer(other)["alive"] is False
+
+
+def test_resumed_sample_holds_its_lock_through_the_quench(tmp_path, monkeypatch):
+    """A sample whose worker died before its quench was stored (a quench stores nothing until it
+    ends) is taken up with its store's lock held from the start: during the resumed quench the
+    store's writer is this live process."""
+    import granshear.quench as quench_mod
+    from granshear import storelock
+    from granshear.pipeline import sample_task
+
+    path = tmp_path / "s.h5"
+    real, seen = quench_mod.quench, []
+
+    def dies(*a, **k):
+        raise KeyboardInterrupt("killed in the quench")
+
+    def watched(*a, **k):
+        seen.append(storelock.writer(path))
+        return real(*a, **k)
+
+    monkeypatch.setattr(quench_mod, "quench", dies)
+    with pytest.raises(KeyboardInterrupt):
+        sample_task(SAMPLE, path)
+    storelock.release(path)  # (as the kernel does for a killed worker)
+    assert Store(path, create=False).has_run("sample") and not storelock.writer(path)
+    monkeypatch.setattr(quench_mod, "quench", watched)
+    sample_task(SAMPLE, path)
+    assert seen and seen[0]["alive"] is True and seen[0]["pid"] == os.getpid() and "sample" in seen[0]["runs"]
+    assert Store(path, create=False).run_attrs("sample")["complete"]
 
 
 def test_interleaved_writers_lose_no_committed_update(tmp_path):

@@ -1,6 +1,10 @@
 """Workflow plumbing: presets < TOML < --set, parameters stored and checked on re-runs, report;
 the per-sample pipeline reuses finished stages."""
 import json
+import os
+import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -310,9 +314,11 @@ def test_per_item_parameters_take_one_number_or_one_per_item():
 
 def test_status_of_a_run_folder(tmp_path, capsys):
     """`granshear status` (granshear.runstatus): a finished sample reads "finished" at its full
-    strain; one whose swap MC is done reads "quench/queued" (a quench is stored when it ends); a shear under way reads its strain, its steps and the remaining time as (max_strain -
-    strain) / step x its recent seconds per step; the planned count comes from params.json; a
-    folder without samples/ is refused by name. Nothing is written."""
+    strain; one whose swap MC is done and whose store a live process writes reads "quenching" (a
+    quench is stored when it ends); a shear under way reads its strain, its steps and the
+    remaining time as (max_strain - strain) / step x its recent seconds per step; a shear whose
+    writer was killed reads "stopped" and counts as waiting, not under way; the planned count
+    comes from params.json; a folder without samples/ is refused by name. Nothing is written."""
     from granshear.cli import main as cli
     from granshear.runstatus import run_status
     from granshear.shear import aqs
@@ -321,7 +327,7 @@ def test_status_of_a_run_folder(tmp_path, capsys):
                 dphi_p=1e-3)
     out = tmp_path / "run"
     (out / "samples").mkdir(parents=True)
-    (out / "params.json").write_text(json.dumps({"params": dict(base, samples=2, phi_g=[0.5], p0=[1e-2, 10.0])}))
+    (out / "params.json").write_text(json.dumps({"params": dict(base, samples=3, phi_g=[0.5], p0=[1e-2, 10.0])}))
     sample_task(dict(base, key="a"), out / "samples" / "a.h5")
     done = Store(out / "samples" / "a.h5", create=False)
     p0 = done.read_run_packing("quench", "p0")
@@ -332,27 +338,38 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     quenching.create_run("sample", "sample", dict(base))
     for name in (r for r in done.runs() if r.startswith("swapmc")):
         quenching.copy_run_from(done, name)
-    before = {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")}
+    # d: a shear whose worker was killed (its lock file records a dead process)
+    killed = ("import os, signal, sys; from granshear.store import Store; from granshear.shear import aqs\n"
+              "done = Store(sys.argv[1], create=False); st = Store(sys.argv[2])\n"
+              "st.create_run('sample', 'sample', {'max_strain': 0.01, 'step': 2e-3})\n"
+              "aqs(done.read_run_packing('quench', 'p0'), 0.002, 2e-3, store=st, run='shear')\n"
+              "os.kill(os.getpid(), signal.SIGKILL)\n")
+    r = subprocess.run([sys.executable, "-c", killed, str(out / "samples" / "a.h5"), str(out / "samples" / "d.h5")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
+    before = {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5*")}
     s = run_status(out)
-    a, b, c = s["rows"]
-    assert c["stage"] == "quench/queued" and "strain" not in c
+    a, b, c, d = s["rows"]
+    assert c["stage"] == "quenching" and "strain" not in c and c["writer_pid"] == os.getpid()
+    assert d["stage"] == "shear" and d["writer_alive"] is False and d["strain"] == pytest.approx(0.002)
     assert a["stage"] == "finished" and a["strain"] == pytest.approx(0.004) and a["remaining_hours"] == 0
     assert b["stage"] == "shear" and b["strain"] == pytest.approx(0.004) and b["steps"] == 2
     w = Store(out / "samples" / "b.h5", create=False).read_log("shear")["wall_time"][1:]
     assert b["recent_seconds_per_step"] == pytest.approx(np.mean(w))
     assert b["remaining_hours"] == pytest.approx((0.01 - 0.004) / 2e-3 * np.mean(w) / 3600)
-    assert (s["planned"], s["finished"], s["under_way"]) == (4, 1, 2)
+    assert (s["planned"], s["finished"], s["under_way"], s["waiting"]) == (6, 1, 2, 1)
     assert all(0 <= r["written_minutes_ago"] < 10 for r in s["rows"])  # (all written by this test)
     assert cli(["status", str(out)]) in (0, None)
     text = capsys.readouterr().out
-    assert "1 finished of 4 planned, 2 under way" in text and "1 not started" in text
-    assert text.count(" min ago") == 2  # (the two samples under way)
-    # the work stored so far: a's stages and b's shear (b has no swap MC), the preparation a and c share counted once
+    assert "1 finished of 6 planned, 2 under way" in text and "1 waiting" in text and "2 not started" in text
+    assert text.count(" min ago") == 3  # (the three unfinished samples)
+    assert [ln.startswith("d.h5") for ln in text.splitlines() if "stopped (no live writer)" in ln] == [True]
+    # the work stored so far: a's stages, b's and d's shears (no swap MC), the preparation a and c share counted once
     assert s["cost"]["preparations"] == 1 and "work stored so far:" in text
-    b_aqs = float(np.sum(Store(out / "samples" / "b.h5", create=False).read_log("shear")["wall_time"][1:]))
-    a_aqs = float(np.sum(done.read_log("shear")["wall_time"][1:]))
-    assert s["cost"]["aqs_hours"] == pytest.approx((a_aqs + b_aqs) / 3600)
-    assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5")} == before
+    aqs_s = [float(np.sum(Store(out / "samples" / f"{x}.h5", create=False).read_log("shear")["wall_time"][1:]))
+             for x in "abd"]
+    assert s["cost"]["aqs_hours"] == pytest.approx(sum(aqs_s) / 3600)
+    assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5*")} == before
     with pytest.raises(FileNotFoundError, match="no samples/"):
         run_status(tmp_path)
 

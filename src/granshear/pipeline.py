@@ -231,6 +231,8 @@ def sample_task(task: dict, path) -> dict:
     _check_stages(st, t)
     if not st.has_run("sample"):  # (written once the stored stages are known to match)
         st.create_run("sample", "sample", _recorded(t))
+    else:  # (a resumed sample holds its store's lock from here, its quench included)
+        st.resume_run("sample")
     t0, c0 = time.perf_counter(), time.process_time()
     summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], p0=t["p0"], n=t["n"], d=t["d"])
 

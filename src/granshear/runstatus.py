@@ -1,7 +1,9 @@
 """How far a run folder of a workflow scene has got (``granshear status RUN``): one row per
 sample store — its stage, how far its shear got and what its steps cost so far — for runs
 longer than a session (the Fig. 3 ensembles), read from the stores only (nothing is written;
-a store being written by a running worker is read as last committed).
+a store being written by a running worker is read as last committed; no store is closed
+either: `Store.close` would give up a lock this process holds, e.g. in a notebook that runs a
+sample and asks for the status).
 
 The remaining time of a shear under way is (max_strain - strain) / step x the mean wall time
 of its last ``recent`` steps: near jamming that is a rough figure (an unjammed stretch costs
@@ -24,19 +26,29 @@ RECENT_STEPS = 20
 
 def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     """The state of one sample store: ``stage`` ("finished", "shear", "quench" (stored),
-    "quench/queued" (swap MC done: quenching, as a quench is stored when it ends, or waiting for a
-    worker), "swap MC" or "created"), and for a shear its ``strain``, ``max_strain``, ``steps``,
-    ``aqs_hours`` (wall so far), ``recent_seconds_per_step``, ``unjammed_now`` (last P < 1e-8) and
-    ``remaining_hours``; ``written_minutes_ago`` (the store's last write: a worker that recomputes a
-    sample from its last checkpoint writes nothing new for a while)."""
+    "quenching" (swap MC done and a live process writes the store: a quench is stored when it
+    ends), "queued" (swap MC done, no live writer), "quench/queued" (its writer ran on another
+    host), "swap MC" or "created"), ``writer_alive`` (`granshear.storelock.writer`: True, False
+    when no live process writes the store — a finished one, one waiting for a worker, or one whose
+    worker was killed, which resumes from its last checkpoint when the run is started again —
+    or None when its writer ran on another host) and ``writer_pid``; for a shear its ``strain``,
+    ``max_strain``, ``steps``, ``aqs_hours`` (wall so far), ``recent_seconds_per_step``,
+    ``unjammed_now`` (last P < 1e-8) and ``remaining_hours``; ``written_minutes_ago`` (the store's
+    last write: a worker that recomputes a sample from its last checkpoint writes nothing new for
+    a while)."""
     from .analysis.curves import P_UNJAM
     from .store import Store
+    from .storelock import writer
+
+    w = writer(Path(path))
+    alive = w.get("alive") if w else False
 
     st = Store(path, create=False)
     runs = st.runs()
     # (a store that a live worker recomputes from its last checkpoint shows no new rows for a
     # while: how long ago it was last written says whether anything is still at work on it)
-    d = dict(store=Path(path).name, stage="created",
+    d = dict(store=Path(path).name, stage="created", writer_alive=alive,
+             writer_pid=w.get("pid") if alive is not False else None,
              written_minutes_ago=(time.time() - Path(path).stat().st_mtime) / 60)
     sample = st.run_attrs("sample") if "sample" in runs else {}
     params = sample.get("params", {})
@@ -44,8 +56,8 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
         d["stage"] = "swap MC"
         if "swapmc" in runs and st.run_attrs("swapmc").get("complete"):
             # (a quench is stored when it ends, and a shared preparation is copied in before the
-            # sample's turn: quenching now, or waiting for a worker)
-            d["stage"] = "quench/queued"
+            # sample's turn: quenching now if a live process writes the store, else waiting)
+            d["stage"] = {True: "quenching", False: "queued", None: "quench/queued"}[alive]
     if "quench" in runs:
         d["stage"] = "quench"
     if "shear" in runs:
@@ -66,7 +78,6 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     if sample.get("complete"):
         d["stage"] = "finished"
         d["remaining_hours"] = 0.0
-    st.close()
     return d
 
 
@@ -97,7 +108,6 @@ def sample_cost(path) -> dict:
         w = np.asarray(lg.get("wall_time", []), float)[1:]
         it = np.asarray(lg.get("iterations", []), float)[1:]
         d.update(aqs_seconds=float(w.sum()), aqs_steps=int(w.size), aqs_iterations=int(it.sum()))
-    st.close()
     return d
 
 
@@ -132,7 +142,9 @@ def _planned(params: dict):
 
 def run_status(folder) -> dict:
     """``rows`` (`sample_status` of every store in ``folder``/samples) and a summary: ``planned``
-    (from params.json where it says), ``finished``, ``under_way``, ``remaining_hours_under_way``,
+    (from params.json where it says), ``finished``, ``under_way`` (unfinished, a live process
+    writes it, or one on another host), ``waiting`` (unfinished, no live writer: queued, or
+    stopped by a kill and resumed when the run is started again), ``remaining_hours_under_way``,
     ``cost`` (`cost_summary` of the work stored so far, finished samples and those under way)."""
     folder = Path(folder)
     if not (folder / "samples").is_dir():
@@ -143,9 +155,10 @@ def run_status(folder) -> dict:
         params = raw.get("params", raw) if isinstance(raw, dict) else {}
     paths = sorted((folder / "samples").glob("*.h5"))
     rows = [sample_status(p) for p in paths]
-    busy = [r for r in rows if r["stage"] != "finished"]
-    return dict(folder=str(folder), rows=rows, planned=_planned(params), finished=len(rows) - len(busy),
-                under_way=len(busy), cost=cost_summary([sample_cost(p) for p in paths]),
+    busy = [r for r in rows if r["stage"] != "finished" and r["writer_alive"] is not False]
+    waiting = [r for r in rows if r["stage"] != "finished" and r["writer_alive"] is False]
+    return dict(folder=str(folder), rows=rows, planned=_planned(params), finished=len(rows) - len(busy) - len(waiting),
+                under_way=len(busy), waiting=len(waiting), cost=cost_summary([sample_cost(p) for p in paths]),
                 remaining_hours_under_way=float(sum(r.get("remaining_hours", 0.0) for r in busy)))
 
 
@@ -166,6 +179,8 @@ def format_status(s: dict) -> str:
     for r in s["rows"]:
         strain = "-" if "strain" not in r else f"{r['strain']:.4f}/{f(r.get('max_strain'), '.3g')}"
         flag = " unjammed" if r.get("unjammed_now") and r["stage"] != "finished" else ""
+        if r["stage"] == "shear" and r.get("writer_alive") is False:
+            flag += " stopped (no live writer)"
         lines.append(f"{r['store']:32s} {r['stage']:13s} {strain:>13s} {f(r.get('aqs_hours'), '6.2f')} "
                      f"{f(r.get('recent_seconds_per_step'), '7.1f')} {f(r.get('remaining_hours'), '7.2f')} "
                      f"{_ago(r) if r['stage'] != 'finished' else '':>8s}{flag}")
@@ -173,6 +188,8 @@ def format_status(s: dict) -> str:
     lines.append(f"{s['finished']} finished" + (f" of {planned} planned" if planned else "")
                  + f", {s['under_way']} under way (~{s['remaining_hours_under_way']:.1f} h of shear left at their"
                  f" last {RECENT_STEPS} steps' pace: near jamming a rough figure)"
+                 + (f", {s['waiting']} waiting (no live process writes them: queued, or stopped and resumed "
+                    f"from their last checkpoint when the run is started again)" if s.get("waiting") else "")
                  + (f", {planned - len(s['rows'])} not started" if planned and planned > len(s["rows"]) else ""))
     if "cost" in s:
         c = s["cost"]

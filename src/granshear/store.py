@@ -240,6 +240,19 @@ class Store(StoreFile):
             g.attrs["last_complete_step"] = -1
             g.attrs["result"] = "{}"
 
+    def resume_run(self, name: str):
+        """Take up the unfinished run ``name`` for writing: its lock is held from now until
+        `finish_run` (or `close`), as for a run `create_run` starts, so that no second process
+        resumes it meanwhile, even while this one works on a stage that stores nothing until it
+        ends (a quench), and `granshear status` sees who works on it. Nothing is written.
+        `StoreLockedError` if another live process writes the store; ValueError if the run is
+        complete."""
+        with storelock.holding(self.path):
+            with self.read() as f:
+                if self._run(f, name).attrs.get("complete"):
+                    raise ValueError(f"{self.path}: run '{name}' is complete: nothing to resume")
+            storelock.open_session(self.path, name)
+
     def append_log(self, name: str, rows: dict, snapshots: Optional[dict] = None,
                    result: Optional[dict] = None, complete: Optional[bool] = None,
                    arrays: Optional[dict] = None):

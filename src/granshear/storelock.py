@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import datetime
 import fcntl
 import json
 import os
@@ -31,7 +32,8 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ["StoreError", "StoreLockedError", "holding", "open_session", "close_session", "release", "lock_path"]
+__all__ = ["StoreError", "StoreLockedError", "holding", "open_session", "close_session", "release", "lock_path",
+           "writer"]
 
 #: seconds a writer waits for another process's *short* transaction before giving up
 WAIT_S = 30.0
@@ -88,6 +90,36 @@ def _read_info(path: Path) -> dict:
         return json.loads(lock_path(path).read_text() or "{}")
     except (OSError, ValueError):
         return {}
+
+
+def writer(store_path: Path) -> dict:
+    """Who writes ``store_path`` now, read-only (no lock is taken, nothing is written): {} when
+    no lock file is there (no writer, or one that let go), else the lock file's record (``pid``,
+    ``host``, ``runs``, ``since``, ``command``) and ``alive``: True when that process still runs
+    on this host (and started before its record was written, so a reused pid does not count),
+    False when it has ended (a killed writer leaves its record: the kernel dropped its lock, and
+    the next writer takes it), None when it ran on another host (cannot be told from here)."""
+    info = _read_info(Path(store_path))
+    if not info:
+        return {}
+    info = dict(info, alive=None)
+    if info.get("host") != socket.gethostname():
+        return info
+    import psutil
+
+    try:
+        started = psutil.Process(int(info["pid"])).create_time()
+    except (KeyError, TypeError, ValueError, psutil.NoSuchProcess):
+        return dict(info, alive=False)
+    except psutil.AccessDenied:
+        return dict(info, alive=True)
+    try:
+        since = datetime.datetime.strptime(info["since"], "%Y-%m-%dT%H:%M:%S%z").timestamp()
+    except (KeyError, TypeError, ValueError):
+        return dict(info, alive=True)
+    # (the record is written by the process itself once it holds the lock, so it started earlier;
+    # `since` has whole seconds)
+    return dict(info, alive=started <= since + 1.0)
 
 
 def _describe(info: dict) -> str:
