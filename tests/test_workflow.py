@@ -33,6 +33,21 @@ def test_unknown_parameter_is_refused(tmp_path):
         resolve_params(ap, PRESETS, ["--set", "nn=3"])
 
 
+def test_optional_parameter_turned_off_with_none():
+    """`--set min_tau=none` (an optional task key: None turns it off, here fixed sweeps) gives
+    None; a key that is not optional still refuses 'none' by name, as any string for a number."""
+    presets = dict(p=dict(n=64, min_tau=3.0, sweeps=1000))
+    ap = scene_parser("doc", presets, "runs/x")
+    p, _ = resolve_params(ap, presets, ["--preset", "p", "--set", "min_tau=none", "--set", "sweeps=300"])
+    assert p["min_tau"] is None and p["sweeps"] == 300
+    p, _ = resolve_params(ap, presets, ["--preset", "p", "--set", "min_tau=NULL"])
+    assert p["min_tau"] is None
+    with pytest.raises(SystemExit, match="parameter n in --set must be int"):
+        resolve_params(ap, presets, ["--preset", "p", "--set", "n=none"])
+    with pytest.raises(SystemExit, match="parameter min_tau in --set must be float"):
+        resolve_params(ap, presets, ["--preset", "p", "--set", "min_tau=off"])
+
+
 def test_params_stored_and_rerun_with_other_params_refused(tmp_path):
     out = prepare_out(tmp_path / "o", dict(n=64, preset="small"))
     stored = json.loads((out / "params.json").read_text())

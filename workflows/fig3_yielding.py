@@ -49,9 +49,12 @@ PRESETS = {
     # N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one N = 500 sample at
     # P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS). The fidelity atlas finds d_eps =
     # 2e-3 within one standard error of the paper's 1e-4 for the curve, nu, sigma_peak and the
-    # peak strain at both P0, but near jamming the paper's peak fit then fails (raw maximum)
-    "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6, sweeps=300000,
-                  swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
+    # peak strain at both P0, but near jamming the paper's peak fit then fails (raw maximum).
+    # Swap MC as 'central' (min_tau = 3: >= 3 tau_alpha from F_s and a stationary Z per
+    # preparation; ~0.5 core-hours more than the former fixed 3e5 sweeps, which covered < 1-2
+    # tau_alpha at 0.64: the README's local run, `--set min_tau=none --set sweeps=300000`)
+    "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6,
+                  sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
                   aqs_maxiter=1_000_000),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session

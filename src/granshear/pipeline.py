@@ -41,7 +41,7 @@ SAMPLE_DEFAULTS = dict(
 # is bit for bit the same with a larger one), so it is left out of the comparison with a stored
 # sample and may be raised to resume a sample whose step ran out of it; the shear run records
 # each change (``budget_changes``)
-_OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter")
+OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter")
 #: task keys that bound the effort only, never the result: not compared with a stored sample
 BUDGET_KEYS = ("aqs_maxiter",)
 #: the stationarity check of a min_tau preparation: Z of the last two chunks within this many
@@ -53,7 +53,7 @@ MAX_SWEEPS_FACTOR = 8
 
 def _recorded(t: dict) -> dict:
     """The task as recorded on the ``sample`` run (optional keys left out while None)."""
-    return {k: v for k, v in t.items() if not (k in _OPTIONAL_NONE and v is None)}
+    return {k: v for k, v in t.items() if not (k in OPTIONAL_NONE and v is None)}
 #: the task keys that fix the swap-MC preparation (samples equal in these share one state)
 PREP_KEYS = ("n", "d", "phi_g", "sweeps", "seed", "swap_fraction", "swap_window", "min_tau", "max_sweeps")
 

@@ -20,7 +20,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from .pipeline import BUDGET_KEYS
+from .pipeline import BUDGET_KEYS, OPTIONAL_NONE
 from .provenance import provenance, to_jsonable
 
 __all__ = ["scene_parser", "resolve_params", "prepare_out", "write_report", "format_cost"]
@@ -31,7 +31,8 @@ def scene_parser(doc: str, presets: dict, default_out: str) -> argparse.Argument
     ap.add_argument("--preset", choices=sorted(presets), default="small", help="parameter set (default: small)")
     ap.add_argument("--config", help="TOML file with parameters (override the preset)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override one parameter (repeatable); VALUE is parsed as TOML (e.g. n=500, phi_g=[0.6,0.62])")
+                    help="override one parameter (repeatable); VALUE is parsed as TOML (e.g. n=500, phi_g=[0.6,0.62]); "
+                         "none turns an optional one off (min_tau=none: fixed sweeps)")
     ap.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
     ap.add_argument("--workers", type=int, default=None, help="Dask LocalCluster workers (default: all cores)")
     ap.add_argument("--scheduler", default=None, help="address of a running Dask scheduler (tcp://host:8786)")
@@ -63,6 +64,8 @@ def resolve_params(ap: argparse.ArgumentParser, presets: dict, argv=None):
             val = tomllib.loads(f"x = {v}")["x"]
         except tomllib.TOMLDecodeError:
             val = v
+        if k.strip() in OPTIONAL_NONE and v.strip().lower() in ("none", "null"):
+            val = None  # (TOML has no null: `--set min_tau=none` turns that option off)
         params.update(_checked({k.strip(): val}, params, "--set"))
     params["preset"] = args.preset
     return params, args
@@ -116,6 +119,8 @@ def _checked(new: dict, known: dict, where: str) -> dict:
         raise SystemExit(f"error: unknown parameter(s) {bad} in {where}; known: {sorted(known)}")
     for k, v in new.items():
         ref = known[k]
+        if v is None and k in OPTIONAL_NONE:  # (None: that option off, e.g. min_tau: fixed sweeps)
+            continue
         if k in PER_ITEM_KEYS:  # one value for every item or a list (its length: `per_item`)
             ref = ref[0] if isinstance(ref, (list, tuple)) and ref else ref
             if isinstance(v, (list, tuple)):
