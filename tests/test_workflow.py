@@ -297,6 +297,13 @@ def test_cost_model_reproduces_its_measured_table():
         d = pl.estimate_sample_seconds(dict(tj, aqs_minimizer="plbfgs")) - pl.estimate_sample_seconds(tj)
         assert d == pytest.approx((0.1 / 2e-3) * (f[1000] - 1) * pl.aqs_seconds_per_step(1000, p0, 2e-3))
     assert pl.aqs_seconds_per_step(1000, 10.0, 2e-3, "fire") == pl.aqs_seconds_per_step(1000, 10.0, 2e-3)
+    # the jamming search runs from phi_g to the J-line the central run measured (N = 1000, 5 samples each)
+    for phi_g, phi_j in ((0.60, 0.6680), (0.62, 0.6766), (0.63, 0.6817), (0.64, 0.6874)):
+        assert pl.estimated_phi_j(phi_g) == pytest.approx(phi_j, abs=1e-3)
+    assert pl.estimated_phi_j(None) == pl.estimated_phi_j(0.50) == pl.PHI_J_RANDOM
+    q = dict(t, p0=1e-2, dphi0=1e-4)
+    extra = pl.estimate_sample_seconds(q) - pl.estimate_sample_seconds(dict(q, dphi0=2e-4))
+    assert extra == pytest.approx((pl.estimated_phi_j(0.64) - 0.64) / 2e-4 * pl.QUENCH_SECONDS_PER_MINIMIZATION[1000])
 
 
 def test_per_item_parameters_take_one_number_or_one_per_item():

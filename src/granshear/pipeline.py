@@ -317,11 +317,20 @@ def sample_task(task: dict, path) -> dict:
 #     (central run, 8 quenches, 0.9-1.8; 490-990 minimisations);
 #   swap MC 3e-7 s per particle-sweep (N = 1000: 0.22-0.41 ms/sweep loaded); a min_tau chain runs
 #     MIN_TAU_SWEEPS_FACTOR x its first chunk (tuning, top-up, the stationarity chunk).
+#   Refitted 2026-12-17 to the 40 samples of seeds 0-4 of the central run (benchmarks/
+#   measured_costs.py runs/fig3_central): near jamming 5.74 s per 5e-4 step over 20 whole curves
+#   (3.2-8.4 per sample; 6.6 at TABLE_STEP), over-compressed 1.44 s per 2e-3 step (24 curves,
+#   0.6-3.3), quench 1.29 and 1.21 s per minimisation (near jamming, P0 = 10); with the jamming
+#   search counted from phi_g to `estimated_phi_j` (it was counted to 0.655, 2.3x too few
+#   minimisations at phi_g = 0.64) the model gave 40 core-hours for the central preset against
+#   ~46 measured.
 AQS_SECONDS_PER_STEP = {
-    "near_jamming": {128: 0.21, 500: 1.4, 1000: 5.7},
-    "over_compressed": {128: 0.12, 500: 0.20, 1000: 1.8},
+    "near_jamming": {128: 0.21, 500: 1.4, 1000: 6.6},
+    "over_compressed": {128: 0.12, 500: 0.20, 1000: 1.44},
 }
-QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16, 1000: 1.4}
+QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16, 1000: 1.25}
+#: J-point of random (unannealed) starts in 3D (Jin et al.; tests/test_quench.py)
+PHI_J_RANDOM = 0.655
 #: per-step AQS cost ~ step^STEP_EXPONENT (fidelity atlas, N = 128)
 STEP_EXPONENT = 0.1
 #: the steps the AQS table is for
@@ -347,6 +356,16 @@ def _loglog(table: dict, n: float) -> float:
     a, b = ns[i], ns[i + 1]
     slope = np.log(table[b] / table[a]) / np.log(b / a)
     return float(table[a] * (n / a) ** slope)
+
+
+def estimated_phi_j(phi_g: Optional[float]) -> float:
+    """phi_j that the quench of a state equilibrated at ``phi_g`` reaches (None: a random start):
+    the central run's J-line at N = 1000 (0.6680, 0.6766, 0.6817, 0.6874 at phi_g = 0.60, 0.62,
+    0.63, 0.64; least squares 0.6676 + 0.481 (phi_g - 0.60)), never below `PHI_J_RANDOM`. The
+    jamming search steps ``dphi0`` from phi_g up to it: what its minimisations cost."""
+    if phi_g is None:
+        return PHI_J_RANDOM
+    return max(PHI_J_RANDOM, 0.6676 + 0.481 * (float(phi_g) - 0.60))
 
 
 def estimate_prep_seconds(task: dict) -> float:
@@ -397,7 +416,8 @@ def estimate_sample_seconds(task: dict) -> float:
     n = t["n"]
     swap = 0.0 if t["prep"] else estimate_prep_seconds(t)
     phi_from = t["phi_start"] if t["phi_g"] is None else t["phi_g"]
-    n_min = max(0.0, 0.655 - phi_from) / t["dphi0"] + 60 + (0.03 * min(1.0, t["p0"] / 10) ** 0.5) / t["dphi_p"]
+    n_min = (max(0.0, estimated_phi_j(t["phi_g"]) - phi_from) / t["dphi0"] + 60
+             + (0.03 * min(1.0, t["p0"] / 10) ** 0.5) / t["dphi_p"])
     quench = n_min * _loglog(QUENCH_SECONDS_PER_MINIMIZATION, n)
     aqs = (t["max_strain"] / t["step"]) * aqs_seconds_per_step(n, t["p0"], t["step"], t.get("aqs_minimizer"))
     return swap + quench + aqs
