@@ -139,3 +139,51 @@ def test_bad_parameters_and_not_computed():
     assert {"n_samples", "nu", "nu_err", "eps_Y", "eps_Y_err", "sigma_Y", "sigma_Y_err", "eps_b", "eps_b_err",
             "strain", "stress", "sem", "fit", "yield_method", "error_method"} <= set(d)
     assert d["n_samples"] == 3 and d["stress"].shape == EPS.shape
+
+
+def _peak_then_plateau(e, top=2.0, ep=0.1, drop=0.05):
+    """Linear rise to ``top`` at ``ep``, linear fall to 1 over ``drop``, then flat at 1."""
+    return np.where(e <= ep, top * e / ep, np.where(e <= ep + drop, top - (top - 1) * (e - ep) / drop, 1.0))
+
+
+def test_stress_overshoot_of_known_curves_and_its_limits():
+    """A peak of height 2 over a plateau at 1, both flanks of slope 20: a centred window w at the
+    tip averages 2 - 5 w (1.995 for w = 1e-3, 1.95 for the default 0.01), whatever the stress
+    unit and the grid; a rising plateau 1 - exp(-eps/0.02) gives 1 (no overshoot); bad windows
+    and a zero late stress are refused by name."""
+    from granshear.analysis import stress_overshoot
+
+    e = np.arange(0, 2501) * 1e-4
+    s = _peak_then_plateau(e)
+    assert stress_overshoot(e, s, smooth=1e-3) == pytest.approx(2 - 5e-3, rel=1e-3)
+    assert stress_overshoot(e, 7.5 * s, smooth=1e-3) == pytest.approx(stress_overshoot(e, s, smooth=1e-3), rel=1e-12)
+    assert stress_overshoot(e, s) == pytest.approx(2 - 5e-2, rel=1e-3)
+    coarse = e[::20]
+    assert stress_overshoot(coarse, _peak_then_plateau(coarse)) == pytest.approx(2 - 5e-2, rel=1e-2)
+    plateau = 1 - np.exp(-e / 0.02)
+    assert stress_overshoot(e, plateau) == pytest.approx(1.0, abs=2e-3)
+    for kw, text in ((dict(smooth=0.0), "smooth must be a strain in"), (dict(tail=0.3), "tail must be a strain in"),
+                     (dict(smooth=float("nan")), "smooth")):
+        with pytest.raises(ValueError, match=text):
+            stress_overshoot(e, s, **kw)
+    with pytest.raises(ValueError, match="late stress .* must be > 0"):
+        stress_overshoot(e, np.where(e < 0.2, s, 0.0))
+
+
+def test_group_overshoot_is_the_average_curves_with_resampled_errors():
+    """GroupAnalysis.overshoot: identical curves give the single curve's value with zero error; an
+    ensemble with correlated scatter gets a finite bootstrap error that covers the expected curve's
+    value; below min_samples no error; a bad window is refused at construction."""
+    from granshear.analysis import stress_overshoot
+
+    e = np.arange(1, 2501) * 1e-4
+    s = _peak_then_plateau(e)
+    d = analyse_group([(e, s)] * 4).as_dict()
+    assert d["overshoot"] == pytest.approx(stress_overshoot(e, s)) and d["overshoot_err"] == pytest.approx(0, abs=1e-12)
+    rng = np.random.default_rng(4)
+    curves = [(e, s * (1 + 0.1 * rng.normal()) + 0.05 * np.sin(40 * e + rng.uniform(0, 6))) for _ in range(8)]
+    d = analyse_group(curves).as_dict()
+    assert 0 < d["overshoot_err"] < 0.2 and abs(d["overshoot"] - stress_overshoot(e, s)) < 3 * d["overshoot_err"]
+    assert np.isnan(analyse_group(curves[:2]).as_dict()["overshoot_err"])
+    with pytest.raises(ValueError, match="overshoot_tail must be a strain > 0"):
+        GroupAnalysis(overshoot_tail=0.0)

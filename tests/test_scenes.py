@@ -179,7 +179,9 @@ def test_fig3_eps_peak_and_claim():
             for g in (0.60, 0.62, 0.64)]
     v = mod.claim(rows)
     assert "eps_Y falls" in v and "nu is flat" in v and "eps_peak is flat" in v and "sigma_Y rises" in v
-    assert "EFT comparison needs nu to vary" in v
+    assert "EFT comparison needs nu to vary" in v and "overshoot" not in v  # (no such column in these rows)
+    v = mod.claim([dict(r, overshoot=1 + 5 * (r["phi_g"] - 0.6), overshoot_err=0.02) for r in rows])
+    assert "overshoot rises with phi_g (slope 5 +- " in v
     # a value without an error (its resamples failed) is left out of the weighted slope, by name
     nan_err = [dict(r, eps_Y_err=math.nan) if r["phi_g"] == 0.64 else r for r in rows]
     v = mod.claim(nan_err)

@@ -228,6 +228,7 @@ def summary_table(rows) -> list:
                     "ν (ε ≥ 0.03)": pm(r.get("nu_from0.03", math.nan), r.get("nu_from0.03_err", math.nan)),
                     "ε_Y (peak fit) or peak": peak,
                     "σ_Y": pm(r["sigma_Y"], r["sigma_Y_err"]), "ε_b": pm(r["eps_b"], r["eps_b_err"]),
+                    "overshoot": pm(r["overshoot"], r["overshoot_err"]),
                     "P at ε_max": pm(r["P_end"], r["P_end_err"]),
                     "unjam / re-jam ε (samples)": "–" if not r["n_unjammed"] else
                     f"{pm(r['unjam_eps'])} / {pm(r['rejam_eps'])} ({r['n_unjammed']})"})
@@ -371,6 +372,7 @@ def main(argv=None):
                          n_tau_min=float(np.nanmin(ntau)) if np.isfinite(ntau).any() else float("nan"), nu=r["nu"],
                          nu_err=r["nu_err"], eps_Y=r["eps_Y"], eps_Y_err=r["eps_Y_err"], sigma_Y=r["sigma_Y"],
                          sigma_Y_err=r["sigma_Y_err"], eps_b=r["eps_b"], eps_b_err=r["eps_b_err"],
+                         overshoot=r["overshoot"], overshoot_err=r["overshoot_err"],
                          yield_method=r["yield_method"], error_method=r["error_method"], eps_peak=r["eps_peak"],
                          eps_peak_err=r["eps_peak_err"], peak_method=r["peak_method"],
                          **{k: r[k] for k in PRESSURE_COLUMNS},
@@ -388,7 +390,9 @@ def main(argv=None):
          "Errors of nu, eps_Y, sigma_Y: bootstrap over samples (nu: or the fit's standard error if larger; "
          "error_method 'fit': fewer than 3 samples); eps_peak: eps_Y where the fit works, else the largest "
          "point of the average curve (peak_method 'raw max'; cruder, biased up by the noise), bootstrap errors; "
-         "eps_b: mean +- SEM of the single-curve breaking points. Pressure (constant volume): P_end = mean +- "
+         "eps_b: mean +- SEM of the single-curve breaking points; overshoot: the average curve's largest mean "
+         "over a strain window 0.01 over its mean over the last 0.02 of strain (> 1: a peak and a drop; ~1: a "
+         "plateau), bootstrap errors. Pressure (constant volume): P_end = mean +- "
          "SEM of P at the largest strain; n_unjammed = samples that unjam (P < 1e-8) on the way, unjam_eps / "
          "rejam_eps the medians of their first unjamming and re-jamming strains.",
          [figs[0]]),
@@ -421,7 +425,8 @@ def claim(rows) -> str:
         rs = sorted([r for r in rows if r["P0"] == p0], key=lambda r: r["phi_g"])
         pg = np.array([r["phi_g"] for r in rs])
         scan = [k for k in rs[0] if k.startswith("nu_from") and not k.endswith("_err")]
-        for key in ("nu", *scan, "eps_Y", "sigma_Y", "eps_peak", "eps_b"):
+        # (overshoot: a column added after the first tables; rows without it are read as they are)
+        for key in (k for k in ("nu", *scan, "eps_Y", "sigma_Y", "eps_peak", "eps_b", "overshoot") if k in rs[0]):
             y = np.array([r[key] for r in rs])
             e = np.array([r[f"{key}_err"] for r in rs])
             # NOTE: an error-weighted slope uses the values that have an error: one whose error

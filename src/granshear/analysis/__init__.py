@@ -15,11 +15,12 @@ from .sconf import ConfigurationalEntropyRoute, read_table
 from .voronoi import (EmptyCellError, RadicalVoronoi, VolumeFluctuation, cluster_neighbours, empty_power_cells,
                       lammps_voronoi_volumes, voronoi_volumes)
 from .yielding import (BreakingPoints, DeltaEpsY, YieldPoint, breaking_points, compare_breaking_points,
-                       delta_eps_Y, plot_delta_eps_Y, read_overlay_csv, yield_c_dependence, yield_point)
+                       delta_eps_Y, plot_delta_eps_Y, read_overlay_csv, stress_overshoot, yield_c_dependence,
+                       yield_point)
 
 __all__ = ["NotComputedError", "CurveAverage", "ExponentXDependence", "NonlinearExponent", "average_curves",
            "fit_nonlinear_exponent", "nu_vs_x", "jamming_transitions", "P_UNJAM", "BreakingPoints", "DeltaEpsY", "YieldPoint", "breaking_points",
-           "compare_breaking_points", "delta_eps_Y", "plot_delta_eps_Y", "read_overlay_csv", "yield_c_dependence",
+           "compare_breaking_points", "stress_overshoot", "delta_eps_Y", "plot_delta_eps_Y", "read_overlay_csv", "yield_c_dependence",
            "yield_point", "EmptyCellError", "RadicalVoronoi", "VolumeFluctuation", "cluster_neighbours",
            "empty_power_cells", "lammps_voronoi_volumes", "voronoi_volumes", "PAPER_DV2_COEFFICIENTS", "PHI_J_POINT",
            "EdwardsEntropy", "PowerLawOffsetFit", "entropy_vs_stress", "fit_power_law_offset", "EnsembleTable",

@@ -15,7 +15,7 @@ import numpy as np
 
 from ._base import Compute
 from .curves import CurveAverage, average_curves, fit_nonlinear_exponent, jackknife_error
-from .yielding import breaking_points, yield_point
+from .yielding import breaking_points, stress_overshoot, yield_point
 
 __all__ = ["GroupAnalysis", "analyse_group", "ERROR_METHODS", "DEFAULT_ERROR", "YIELD_FALLBACKS"]
 
@@ -41,6 +41,10 @@ class GroupAnalysis(Compute):
     4. ``eps_b``: mean ± SEM over samples of the single-curve breaking points (strain before
        the largest stress drop of each curve, SM S10, `breaking_points`): a yield-strain
        estimate with an error bar even where the average curve is too noisy for step 3.
+    5. ``overshoot``: `stress_overshoot` of the average curve (its largest mean over a strain
+       window ``overshoot_smooth``, over its mean over the last ``overshoot_tail``): > 1 where
+       the curve peaks and drops, ~1 for a plateau. Not in the paper; resampled like nu (no
+       error from fewer than ``min_samples`` curves).
 
     Errors, and why (the decision). The scatter that matters for an ensemble mean curve is the
     sample-to-sample scatter: the noise of the average curve is correlated along the strain
@@ -76,7 +80,7 @@ class GroupAnalysis(Compute):
     def __init__(self, eps_min: float = 1e-2, x: float = 0.9, c: float = 0.98, degree: int = 8,
                  error: str = DEFAULT_ERROR, n_resample: int = 200, seed: int = 0,
                  yield_fallback: Optional[str] = None, min_samples: int = 3, min_success: float = 0.5,
-                 n_boot: int = 200):
+                 n_boot: int = 200, overshoot_smooth: float = 0.01, overshoot_tail: float = 0.02):
         if error not in ERROR_METHODS:
             raise ValueError(f"error must be one of {ERROR_METHODS} (resampling over samples), got {error!r}")
         if yield_fallback not in YIELD_FALLBACKS:
@@ -98,14 +102,22 @@ class GroupAnalysis(Compute):
         self.error, self.n_resample, self.seed = error, int(n_resample), int(seed)
         self.yield_fallback, self.min_samples, self.min_success = yield_fallback, int(min_samples), float(min_success)
         self.n_boot = int(n_boot)
+        for name, v in (("overshoot_smooth", overshoot_smooth), ("overshoot_tail", overshoot_tail)):
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a strain > 0, got {v!r}")
+        self.overshoot_smooth, self.overshoot_tail = float(overshoot_smooth), float(overshoot_tail)
 
     def _params(self):
         return dict(eps_min=self.eps_min, x=self.x, c=self.c, degree=self.degree, error=self.error,
-                    n_resample=self.n_resample, yield_fallback=self.yield_fallback)
+                    n_resample=self.n_resample, yield_fallback=self.yield_fallback,
+                    overshoot_smooth=self.overshoot_smooth, overshoot_tail=self.overshoot_tail)
 
     # -- estimators on one average curve (also used on every resample)
     def _nu(self, eps, sig):
         return fit_nonlinear_exponent(eps, sig, eps_min=self.eps_min, x=self.x)
+
+    def _overshoot(self, eps, sig):
+        return stress_overshoot(eps, sig, smooth=self.overshoot_smooth, tail=self.overshoot_tail)
 
     def _yield(self, eps, sig, method, n_boot=0):
         """(eps_Y, sigma_Y, YieldPoint or None) by ``method`` ('fit' or 'raw max'); ValueError if none."""
@@ -126,7 +138,8 @@ class GroupAnalysis(Compute):
         n = len(curves)
         msg = {}
         r = dict(n_samples=n, nu=math.nan, nu_err=math.nan, nu_fit_err=math.nan, eps_Y=math.nan,
-                 eps_Y_err=math.nan, sigma_Y=math.nan, sigma_Y_err=math.nan, eps_b=math.nan, eps_b_err=math.nan)
+                 eps_Y_err=math.nan, sigma_Y=math.nan, sigma_Y_err=math.nan, eps_b=math.nan, eps_b_err=math.nan,
+                 overshoot=math.nan, overshoot_err=math.nan)
         fit = yp = bp = None
         try:
             fit = self._nu(eps, mean)
@@ -151,6 +164,10 @@ class GroupAnalysis(Compute):
             r.update(eps_b=bp.mean, eps_b_err=bp.sem)
         except ValueError as exc:
             msg["eps_b"] = str(exc)
+        try:
+            r["overshoot"] = self._overshoot(eps, mean)
+        except ValueError as exc:
+            msg["overshoot"] = str(exc)
         n_ok = {}
         if resample:
             Y = avg.samples
@@ -159,8 +176,13 @@ class GroupAnalysis(Compute):
                 rows = Y[idx].mean(axis=1)
             else:
                 rows = avg.jackknife()
-            est = {"nu": [], "eps_Y": [], "sigma_Y": []}
+            est = {"nu": [], "eps_Y": [], "sigma_Y": [], "overshoot": []}
             for yk in rows:
+                if np.isfinite(r["overshoot"]):
+                    try:
+                        est["overshoot"].append(self._overshoot(eps, yk))
+                    except ValueError:
+                        pass
                 if fit is not None:
                     try:
                         est["nu"].append(self._nu(eps, yk).nu)

@@ -20,7 +20,7 @@ from ._base import Compute, as_curve
 
 __all__ = ["YieldPoint", "yield_point", "yield_c_dependence", "BreakingPoints", "breaking_points",
            "compare_breaking_points", "noise_level", "delta_eps_Y", "DeltaEpsY", "read_overlay_csv",
-           "plot_delta_eps_Y"]
+           "plot_delta_eps_Y", "stress_overshoot"]
 
 
 def noise_level(y, x=None) -> float:
@@ -278,6 +278,32 @@ def yield_c_dependence(strain, stress, cs=(1.0, 0.98, 0.9, 0.8), **kw) -> dict:
     """eps_Y, sigma_Y (and errors) for several c (SM Fig. S8). Returns arrays keyed by name."""
     rows = [yield_point(strain, stress, c=float(c), **kw).as_dict() for c in cs]
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
+def stress_overshoot(strain, stress, smooth: float = 0.01, tail: float = 0.02) -> float:
+    """How far the stress of one (average) stress–strain curve overshoots its late value: the
+    largest mean of sigma over a centred strain window ``smooth`` (inside the curve), over the
+    mean of sigma over the last ``tail`` of strain. Above 1 the curve peaks and drops (the
+    brittle-like yielding that grows with annealing, e.g. Ozawa et al., PNAS 115, 6656 (2018));
+    about 1 it yields on a plateau (ductile) or is still rising. The window keeps one plastic
+    drop of a few-sample average from setting the maximum. Not in the paper: a check of what its
+    Fig. 3A shows, that deeper annealing makes the yield peak sharper. ValueError names a
+    ``smooth`` or ``tail`` that is not a strain > 0 inside the curve, and a late stress <= 0."""
+    e, s = as_curve(strain, stress, min_points=3)
+    span = float(e[-1] - e[0])
+    for name, v in (("smooth", smooth), ("tail", tail)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < span):
+            raise ValueError(f"{name} must be a strain in (0, {span:g}) (the curve's span), got {v!r}")
+    half = 0.5 * float(smooth)
+    c = np.concatenate([[0.0], np.cumsum(s)])
+    lo = np.searchsorted(e, e - half, side="left")
+    hi = np.searchsorted(e, e + half, side="right")
+    inside = (e - half >= e[0]) & (e + half <= e[-1])
+    peak = float(np.max(((c[hi] - c[lo]) / (hi - lo))[inside]))
+    late = float(np.mean(s[e >= e[-1] - tail]))
+    if not late > 0:
+        raise ValueError(f"the late stress (mean over the last tail = {tail:g} of strain) must be > 0, got {late:.3g}")
+    return peak / late
 
 
 # ---------------------------------------------------------------------- single samples
