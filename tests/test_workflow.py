@@ -342,7 +342,7 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     writer was killed reads "stopped" and counts as waiting, not under way; the planned count
     comes from params.json; a folder without samples/ is refused by name. Nothing is written."""
     from granshear.cli import main as cli
-    from granshear.runstatus import run_status
+    from granshear.runstatus import run_status, sample_cost, work_left
     from granshear.shear import aqs
 
     base = dict(n=32, d=3, phi_g=0.50, sweeps=400, seed=1, max_strain=0.004, step=2e-3, dphi0=1e-3, dphi_min=1e-5,
@@ -354,16 +354,16 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     done = Store(out / "samples" / "a.h5", create=False)
     p0 = done.read_run_packing("quench", "p0")
     busy = Store(out / "samples" / "b.h5")
-    busy.create_run("sample", "sample", dict(base, max_strain=0.01))
+    busy.create_run("sample", "sample", dict(base, max_strain=0.01, p0=1e-2))
     aqs(p0, 0.004, 2e-3, store=busy, run="shear")
     quenching = Store(out / "samples" / "c.h5")   # swap MC done, quench under way (stored when it ends)
-    quenching.create_run("sample", "sample", dict(base))
+    quenching.create_run("sample", "sample", dict(base, p0=1e-2))
     for name in (r for r in done.runs() if r.startswith("swapmc")):
         quenching.copy_run_from(done, name)
     # d: a shear whose worker was killed (its lock file records a dead process)
     killed = ("import os, signal, sys; from granshear.store import Store; from granshear.shear import aqs\n"
               "done = Store(sys.argv[1], create=False); st = Store(sys.argv[2])\n"
-              "st.create_run('sample', 'sample', {'max_strain': 0.01, 'step': 2e-3})\n"
+              "st.create_run('sample', 'sample', {'max_strain': 0.01, 'step': 2e-3, 'p0': 0.01, 'phi_g': 0.5})\n"
               "aqs(done.read_run_packing('quench', 'p0'), 0.002, 2e-3, store=st, run='shear')\n"
               "os.kill(os.getpid(), signal.SIGKILL)\n")
     r = subprocess.run([sys.executable, "-c", killed, str(out / "samples" / "a.h5"), str(out / "samples" / "d.h5")],
@@ -391,6 +391,18 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     aqs_s = [float(np.sum(Store(out / "samples" / f"{x}.h5", create=False).read_log("shear")["wall_time"][1:]))
              for x in "abd"]
     assert s["cost"]["aqs_hours"] == pytest.approx(sum(aqs_s) / 3600)
+    # the work left, by the finished sample's costs in its group: b has 3 steps left, d 4, c its
+    # quench and whole shear; the P0 = 10 group has no finished sample to cost it by
+    ca = sample_cost(out / "samples" / "a.h5")
+    per_step = ca["aqs_seconds"] / ca["aqs_steps"]
+    w = s["work_left"]
+    assert w["started_hours"] == pytest.approx((7 * per_step + ca["quench_seconds"] + ca["aqs_seconds"]) / 3600)
+    assert w["not_started_hours"] == 0 and w["groups_without_finished"] == [(10.0, 0.5)]
+    costs = [sample_cost(out / "samples" / f"{x}.h5") for x in "abcd"]
+    w6 = work_left(s["rows"], costs, {(0.01, 0.5): 6})        # two more planned than made
+    assert w6["not_started_hours"] == pytest.approx(2 * (ca["quench_seconds"] + ca["aqs_seconds"]) / 3600)
+    assert w6["started_hours"] == pytest.approx(w["started_hours"]) and w6["groups_without_finished"] == []
+    assert "work left by the finished samples' mean cost" in text and "P0 = 10, phi_g = 0.5" in text
     assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5*")} == before
     with pytest.raises(FileNotFoundError, match="no samples/"):
         run_status(tmp_path)

@@ -160,6 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "and cost so far (granshear.runstatus; reads only)")
     t.add_argument("out", help="the run folder (with params.json, samples/)")
     t.add_argument("--json", action="store_true", help="print the status as JSON")
+    t.add_argument("--workers", type=int, default=2, help="workers the rest of the run will have, for the wall "
+                                                          "time of the work left (default 2)")
     t.set_defaults(func=cmd_status)
 
     for mod in _PLUGINS:
@@ -186,7 +188,9 @@ def cmd_status(args):
     from .runstatus import format_status, run_status
 
     s = run_status(args.out)
-    print(json.dumps(s, indent=1) if args.json else format_status(s))
+    if args.workers < 1:
+        raise SystemExit(f"error: --workers must be >= 1, got {args.workers}")
+    print(json.dumps(s, indent=1) if args.json else format_status(s, workers=args.workers))
 
 
 def cmd_restore(args):

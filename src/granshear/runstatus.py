@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["sample_status", "sample_cost", "cost_summary", "run_status", "format_status"]
+__all__ = ["sample_status", "sample_cost", "cost_summary", "work_left", "run_status", "format_status"]
 
 #: steps whose mean wall time extrapolates a shear under way
 RECENT_STEPS = 20
@@ -52,6 +52,7 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
              written_minutes_ago=(time.time() - Path(path).stat().st_mtime) / 60)
     sample = st.run_attrs("sample") if "sample" in runs else {}
     params = sample.get("params", {})
+    d.update(p0=params.get("p0"), phi_g=params.get("phi_g"))
     if any(r.startswith("swapmc") for r in runs):
         d["stage"] = "swap MC"
         if "swapmc" in runs and st.run_attrs("swapmc").get("complete"):
@@ -72,7 +73,7 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
             d["unjammed_now"] = bool(p[-1] < P_UNJAM)
             ms, step = params.get("max_strain"), params.get("step")
             if ms is not None and step:
-                d["max_strain"] = float(ms)
+                d["max_strain"], d["step"] = float(ms), float(step)
                 if w.size:
                     d["remaining_hours"] = max(0.0, (float(ms) - e[-1]) / float(step)) * d["recent_seconds_per_step"] / 3600
     if sample.get("complete"):
@@ -129,15 +130,78 @@ def cost_summary(costs, workers: int = 1) -> dict:
     return dict(h, core_hours=core, wall_hours=core / workers, samples=len(costs), preparations=len(preps))
 
 
-def _planned(params: dict):
-    """Samples the scene plans: samples x phi_g x p0 where the parameters say so, else None."""
+def _planned_groups(params: dict):
+    """{(p0, phi_g): samples} the scene plans where the parameters say so, else None."""
     try:
         n = int(params["samples"])
         pg = params["phi_g"] if isinstance(params["phi_g"], list) else [params["phi_g"]]
         p0 = params["p0"] if isinstance(params["p0"], list) else [params["p0"]]
-        return n * len(pg) * len(p0)
+        return {(float(a), float(b)): n for a in p0 for b in pg}
     except (KeyError, TypeError, ValueError):
         return None
+
+
+def _planned(params: dict):
+    """Samples the scene plans: samples x phi_g x p0 where the parameters say so, else None."""
+    g = _planned_groups(params)
+    return None if g is None else sum(g.values())
+
+
+def _group(r: dict):
+    try:
+        return float(r["p0"]), float(r["phi_g"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def work_left(rows, costs, planned_groups=None) -> dict:
+    """Core-hours of work left, from the mean costs of the *finished* samples of each (P0, phi_g)
+    group (whole curves: an unjammed stretch is paid at the group's average, not at the pace of
+    a sample's last steps): a shear under way or stopped costs its steps left x the group's mean
+    seconds per step; a sample before its shear (quenching, queued) the group's mean quench and
+    shear; a planned sample not yet created the same. Preparations (swap MC) are not counted (a
+    few % at N = 1000, and shared). Returns ``started_hours``, ``not_started_hours``,
+    ``total_hours`` and ``groups_without_finished`` (groups with work left but no finished sample
+    to cost it by: their work is not in the totals)."""
+    fin = {}
+    for r, c in zip(rows, costs):
+        if r["stage"] == "finished" and _group(r) is not None:
+            fin.setdefault(_group(r), []).append(c)
+    mean = {}
+    for g, cs in fin.items():
+        steps = sum(c.get("aqs_steps", 0) for c in cs)
+        mean[g] = dict(step=sum(c.get("aqs_seconds", 0.0) for c in cs) / steps if steps else None,
+                       quench=float(np.mean([c.get("quench_seconds") or 0.0 for c in cs])),
+                       aqs=float(np.mean([c.get("aqs_seconds", 0.0) for c in cs])))
+    started, missing, unknown = 0.0, 0.0, set()
+    for r in rows:
+        g = _group(r)
+        if r["stage"] == "finished":
+            continue
+        m = mean.get(g)
+        if m is None:
+            unknown.add(g)
+            continue
+        if r["stage"] == "shear" and m["step"] is not None and r.get("max_strain") is not None:
+            step = r.get("step")
+            left = max(0.0, (r["max_strain"] - r["strain"]) / step) if step else 0.0
+            started += left * m["step"]
+        elif r["stage"] == "quench":
+            started += m["aqs"]
+        else:
+            started += m["quench"] + m["aqs"]
+    have = {}
+    for r in rows:
+        have[_group(r)] = have.get(_group(r), 0) + 1
+    for g, n in (planned_groups or {}).items():
+        k = max(0, n - have.get(g, 0))
+        if k:
+            if g in mean:
+                missing += k * (mean[g]["quench"] + mean[g]["aqs"])
+            else:
+                unknown.add(g)
+    return dict(started_hours=started / 3600, not_started_hours=missing / 3600, total_hours=(started + missing) / 3600,
+                groups_without_finished=sorted(x for x in unknown if x is not None))
 
 
 def run_status(folder) -> dict:
@@ -145,7 +209,8 @@ def run_status(folder) -> dict:
     (from params.json where it says), ``finished``, ``under_way`` (unfinished, a live process
     writes it, or one on another host), ``waiting`` (unfinished, no live writer: queued, or
     stopped by a kill and resumed when the run is started again), ``remaining_hours_under_way``,
-    ``cost`` (`cost_summary` of the work stored so far, finished samples and those under way)."""
+    ``cost`` (`cost_summary` of the work stored so far, finished samples and those under way),
+    ``work_left`` (`work_left`: core-hours still to do, by the finished samples' mean costs)."""
     folder = Path(folder)
     if not (folder / "samples").is_dir():
         raise FileNotFoundError(f"{folder} is not a run folder of a scene (no samples/ in it)")
@@ -155,10 +220,12 @@ def run_status(folder) -> dict:
         params = raw.get("params", raw) if isinstance(raw, dict) else {}
     paths = sorted((folder / "samples").glob("*.h5"))
     rows = [sample_status(p) for p in paths]
+    costs = [sample_cost(p) for p in paths]
     busy = [r for r in rows if r["stage"] != "finished" and r["writer_alive"] is not False]
     waiting = [r for r in rows if r["stage"] != "finished" and r["writer_alive"] is False]
     return dict(folder=str(folder), rows=rows, planned=_planned(params), finished=len(rows) - len(busy) - len(waiting),
-                under_way=len(busy), waiting=len(waiting), cost=cost_summary([sample_cost(p) for p in paths]),
+                under_way=len(busy), waiting=len(waiting), cost=cost_summary(costs),
+                work_left=work_left(rows, costs, _planned_groups(params)),
                 remaining_hours_under_way=float(sum(r.get("remaining_hours", 0.0) for r in busy)))
 
 
@@ -167,8 +234,10 @@ def _ago(r: dict) -> str:
     return "-" if m is None else (f"{m:.0f} min" if m < 120 else f"{m / 60:.0f} h") + " ago"
 
 
-def format_status(s: dict) -> str:
-    """The status as printed by ``granshear status``."""
+def format_status(s: dict, workers: int = 2) -> str:
+    """The status as printed by ``granshear status`` (``workers``: for the wall time of the work left)."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     def f(v, fmt):
         if v is None or (isinstance(v, float) and not math.isfinite(v)):
             return "-".rjust(len(format(0.0, fmt)))
@@ -195,4 +264,12 @@ def format_status(s: dict) -> str:
         c = s["cost"]
         lines.append(f"work stored so far: {c['core_hours']:.1f} core-hours (swap MC {c['swapmc_hours']:.1f}, quench "
                      f"{c['quench_hours']:.1f}, AQS {c['aqs_hours']:.1f}; {c['preparations']} preparations counted once)")
+    if "work_left" in s and (s["work_left"]["total_hours"] or s["work_left"]["groups_without_finished"]):
+        w = s["work_left"]
+        lines.append(f"work left by the finished samples' mean cost per (P0, phi_g): ~{w['total_hours']:.1f} core-hours"
+                     f" (started samples {w['started_hours']:.1f}, not started {w['not_started_hours']:.1f}; swap MC not"
+                     f" counted), ~{w['total_hours'] / workers:.1f} h on {workers} busy worker(s)"
+                     + (f"; groups with no finished sample yet, not counted: "
+                        f"{', '.join(f'P0 = {a:g}, phi_g = {b:g}' for a, b in w['groups_without_finished'])}"
+                        if w["groups_without_finished"] else ""))
     return "\n".join(lines)
