@@ -296,3 +296,43 @@ def test_fig3_nu_window_scan_sees_a_late_rejamming():
     r = mod.nu_window_scan(late, p)
     biased = [early] + [r[f"nu_from{em:g}"] for em in mod.NU_WINDOW_STARTS]
     assert early > 1.8 + 0.1 and all(b > 1.8 for b in biased) and np.all(np.diff(biased) < 0)
+
+
+def test_fig3_paper_claims_read_off_the_table():
+    """fig3_yielding.paper_claims: each of the paper's claims is read at 2 sigma — a clear trend
+    in the claimed direction holds, the opposite one does not, a wide one is not resolved; nu > 1
+    near jamming per phi_g, named where it is not resolved; hardening at the smallest phi_g
+    refutes "it disappears for poorly annealed states"; a falling eps_Y over-compressed refutes
+    "it does not fall"."""
+    mod = load("fig3_yielding")
+    rows = []
+    for g in (0.60, 0.62, 0.64):
+        rows.append(dict(P0=0.01, phi_g=g, nu=2.0 + 50 * (g - 0.6), nu_err=0.1 if g > 0.6 else 0.8,
+                         **{"nu_from0.03": 1.8, "nu_from0.03_err": 0.1}, eps_Y=0.3 - 2 * (g - 0.6), eps_Y_err=0.005,
+                         eps_b=0.2, eps_b_err=0.05, sigma_Y=1 + 10 * g, sigma_Y_err=0.1))
+        rows.append(dict(P0=10.0, phi_g=g, nu=0.8, nu_err=0.1, **{"nu_from0.03": 0.8, "nu_from0.03_err": 0.1},
+                         eps_Y=0.2 - 3 * (g - 0.6), eps_Y_err=0.005, eps_b=0.2, eps_b_err=0.01,
+                         sigma_Y=3 + 20 * g, sigma_Y_err=0.1))
+    got = {(c["claim"], c["P0"]): c for c in mod.paper_claims(rows)}
+
+    def verdict(start, p0=0.01, exact=False):
+        (c,) = [v for (k, p), v in got.items() if (k == start if exact else k.startswith(start)) and p == p0]
+        return c["verdict"], c["z"]
+
+    assert verdict("near jamming the packings shear-harden")[0] == "holds at phi_g = 0.62, 0.64; not resolved at phi_g = 0.6"
+    assert verdict("over-compressed they do not", 10.0)[0] == "holds"
+    v, z = verdict("near jamming eps_Y falls with phi_g (Fig. 3A, C)")
+    assert v == "holds" and z < -2
+    assert verdict("near jamming eps_Y falls with phi_g, read by")[0] == "not resolved"   # flat eps_b
+    assert verdict("near jamming nu rises with phi_g (Fig. 3B)")[0] == "holds"
+    assert verdict("sigma_Y rises")[0] == "holds"
+    assert verdict("over-compressed eps_Y does not fall", 10.0)[0] == "does not hold"
+    assert verdict("near jamming hardening disappears for poorly annealed states: nu ~ 1 at the smallest phi_g "
+                   "(Fig. 3A), fit window")[0] == "does not hold"                       # 1.8 +- 0.1 at 0.60
+    assert verdict("near jamming hardening disappears for poorly annealed states: nu ~ 1 at the smallest phi_g "
+                   "(Fig. 3A)", exact=True)[0] == "not resolved"                       # 2.0 +- 0.8: too wide
+    v, z = verdict("eps_Y falls as nu grows")
+    assert v == "holds" and z < -2   # (eps_Y falls while nu rises)
+    flat = [dict(r, eps_Y=0.2, eps_Y_err=0.05) if r["P0"] == 0.01 else r for r in rows]
+    assert {c["verdict"] for c in mod.paper_claims(flat) if c["claim"].startswith("near jamming eps_Y falls with phi_g (")} \
+        == {"not resolved"}

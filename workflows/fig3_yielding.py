@@ -382,8 +382,9 @@ def main(argv=None):
         w.writeheader()
         w.writerows(rows)
     verdict = claim(rows)
+    claims = paper_claims(rows)
     cost_rows, cost_text = cost_table(costs, workers)
-    (out / "summary.json").write_text(json.dumps(dict(rows=rows, verdict=verdict), indent=1))
+    (out / "summary.json").write_text(json.dumps(dict(rows=rows, verdict=verdict, claims=claims), indent=1))
     write_report(out, "Fig. 3 — yielding and non-linear elasticity", p, [
         ("Stress–strain curves", "Average over samples (shaded: standard error); fits sigma ~ eps^nu (dashed) in "
          f"eps >= {p['eps_min']} and sigma < {p['x']} sigma_max; yield points at sigma = {p['c']} sigma_max. "
@@ -398,6 +399,11 @@ def main(argv=None):
          [figs[0]]),
         ("Summary", "The table below as the README shows it (errors to two significant digits).", [],
          summary_table(rows)),
+        ("The paper's claims at this size", "Each claim read off the table at 2 sigma (z: the slope over its "
+         "error, or for nu > 1 / nu <= 1 the z-scores of nu - 1; 'not resolved': within 2 sigma of no trend). "
+         "Near jamming: the smallest P0 of the run, over-compressed: the largest.", [],
+         [{k: (f"{v:.1f}" if k == "z" and np.isfinite(v) else "–" if k == "z" else f"{v:g}" if k == "P0" else v)
+           for k, v in c.items()} for c in claims]),
         ("Yielding against nu and annealing", verdict, figs[1:3], rows),
         ("Fig. S7 and S8", "S7: the average curves on log-log axes with their fits, and nu against the window's "
          f"closing x (sigma < x sigma_max; the paper's x = {p['x']:g}). S8: Delta eps_Y for c = "
@@ -416,6 +422,16 @@ def main(argv=None):
     print(verdict)
     print(f"report: {out / 'report.md'}")
     return 0
+
+
+def weighted_slope(x, y, err) -> tuple:
+    """Error-weighted least-squares slope of ``y`` against ``x`` (weights 1/err^2) and its
+    standard error, (slope, slope_err)."""
+    x, y, err = (np.asarray(v, float) for v in (x, y, err))
+    w = 1.0 / err ** 2
+    A = np.vstack([x, np.ones_like(x)]).T
+    cov = np.linalg.inv(A.T @ (A * w[:, None]))
+    return float((cov @ (A.T @ (w * y)))[0]), float(math.sqrt(cov[0, 0]))
 
 
 def claim(rows) -> str:
@@ -440,16 +456,111 @@ def claim(rows) -> str:
             if ok.sum() < 2:
                 lines.append(f"P0 = {p0:g}: {key} not determined: values with errors at {int(ok.sum())} phi_g{note}")
                 continue
-            w = 1.0 / e[ok] ** 2
-            A = np.vstack([pg[ok], np.ones(ok.sum())]).T
-            cov = np.linalg.inv(A.T @ (A * w[:, None]))
-            slope = (cov @ (A.T @ (w * y[ok])))[0]
-            err = math.sqrt(cov[0, 0])
+            slope, err = weighted_slope(pg[ok], y[ok], e[ok])
             trend = "rises" if slope > 2 * err else "falls" if slope < -2 * err else "is flat within 2 sigma"
             lines.append(f"P0 = {p0:g}: {key} {trend} with phi_g (slope {slope:.3g} +- {err:.2g}, "
                          f"{abs(slope) / err:.1f} sigma{note})")
     lines += eft_trend(rows)
     return "; ".join(lines)
+
+
+def _trend(rows, p0, key, x="phi_g"):
+    """(slope, err, z, phi_g used) of ``key`` against ``x`` at ``p0`` over the rows with an
+    error; None with fewer than 2."""
+    rs = sorted([r for r in rows if r["P0"] == p0 and key in r], key=lambda r: r["phi_g"])
+    rs = [r for r in rs if np.isfinite(r[key]) and np.isfinite(r.get(f"{key}_err", math.nan))
+          and r[f"{key}_err"] > 0 and np.isfinite(r[x])]
+    if len(rs) < 2 or np.ptp([r[x] for r in rs]) == 0:
+        return None
+    sl, er = weighted_slope([r[x] for r in rs], [r[key] for r in rs], [r[f"{key}_err"] for r in rs])
+    return sl, er, sl / er, [r["phi_g"] for r in rs]
+
+
+def _read(z, sign, flat_holds=False):
+    """Verdict of a trend whose claimed direction is ``sign`` (+1 rises, -1 falls), at 2 sigma;
+    ``flat_holds``: the claim is "does not fall" (sign -1) / "does not rise" (sign +1)."""
+    if flat_holds:
+        return "does not hold" if sign * z > 2 else "holds" if abs(z) <= 2 else "holds (goes the other way)"
+    return "holds" if sign * z > 2 else "does not hold" if sign * z < -2 else "not resolved"
+
+
+def paper_claims(rows) -> list:
+    """The paper's claims that Fig. 3 and S14 test, each read off the table at 2 sigma: one row
+    per claim with the measure, the value (slope with error, or the range of z), the z-score and
+    ``verdict`` ("holds", "not resolved", "does not hold"). Near jamming is the smallest P0 of
+    the table, over-compressed the largest. Slopes are error-weighted over the phi_g whose value
+    has an error (the others are named in ``measure``)."""
+    p0s = sorted({r["P0"] for r in rows})
+    near, over = p0s[0], p0s[-1]
+    out = []
+
+    def add(text, p0, measure, value, z, verdict):
+        out.append(dict(claim=text, P0=p0, measure=measure, value=value,
+                        z=float(z) if z is not None else math.nan, verdict=verdict))
+
+    for p0, text, want in ((near, "near jamming the packings shear-harden: nu > 1 (Fig. 3A)", +1),
+                           (over, "over-compressed they do not: nu <= 1 (Fig. S14)", -1)):
+        rs = [r for r in rows if r["P0"] == p0 and np.isfinite(r["nu"]) and np.isfinite(r["nu_err"]) and r["nu_err"] > 0]
+        if not rs:
+            add(text, p0, "nu - 1 in units of nu_err, per phi_g", "–", None, "not resolved")
+            continue
+        z = np.array([(r["nu"] - 1) / r["nu_err"] for r in rs])
+        # per phi_g: hardening holds where z > 2 (refuted where z < -2); no hardening holds where z <= 2
+        each = ["holds" if (zi > 2 if want > 0 else zi <= 2) else
+                "does not hold" if (zi < -2 if want > 0 else True) else "not resolved" for zi in z]
+        if len(set(each)) == 1:
+            verdict = each[0]
+        else:
+            where = {v: ", ".join(f"{r['phi_g']:g}" for r, e in zip(rs, each) if e == v) for v in set(each)}
+            verdict = "; ".join(f"{v} at phi_g = {where[v]}" for v in ("holds", "not resolved", "does not hold")
+                                if v in where)
+        add(text, p0, "nu - 1 in units of nu_err, per phi_g",
+            f"nu = {min(r['nu'] for r in rs):.2f}-{max(r['nu'] for r in rs):.2f}, z = {z.min():.1f} to {z.max():.1f}",
+            z.min() if want > 0 else z.max(), verdict)
+    # the paper: "shear hardening disappears in poorly annealed (small phi_g, Fig. 3A) ... systems"
+    # (an error of 0.5 or more cannot tell nu ~ 1 from the hardening of the deeper states)
+    low = min((r for r in rows if r["P0"] == near), key=lambda r: r["phi_g"])
+    for key, how in (("nu", ""), ("nu_from0.03", ", fit window from eps = 0.03")):
+        text = ("near jamming hardening disappears for poorly annealed states: nu ~ 1 at the smallest phi_g "
+                f"(Fig. 3A){how}")
+        v, e = low.get(key, math.nan), low.get(f"{key}_err", math.nan)
+        if not (np.isfinite(v) and np.isfinite(e) and e > 0):
+            add(text, near, f"{key} - 1 at phi_g = {low['phi_g']:g}", "–", None, "not resolved")
+            continue
+        z = (v - 1) / e
+        add(text, near, f"{key} - 1 at phi_g = {low['phi_g']:g}, in units of its error", f"{v:.2f} +- {e:.2f}", z,
+            "does not hold" if z > 2 else "holds" if abs(z) <= 2 and e < 0.5 else "not resolved")
+    for p0, key, text, sign, flat in (
+            (near, "eps_Y", "near jamming eps_Y falls with phi_g (Fig. 3A, C)", -1, False),
+            (near, "eps_b", "near jamming eps_Y falls with phi_g, read by the single-sample breaking points", -1, False),
+            (near, "nu", "near jamming nu rises with phi_g (Fig. 3B)", +1, False),
+            (near, "nu_from0.03", "near jamming nu rises with phi_g, fit window from eps = 0.03", +1, False),
+            (near, "sigma_Y", "sigma_Y rises with phi_g (Fig. 3A, B)", +1, False),
+            (over, "eps_Y", "over-compressed eps_Y does not fall with phi_g (Fig. S14)", -1, True),
+            (over, "sigma_Y", "over-compressed sigma_Y rises with phi_g (Fig. S14)", +1, False)):
+        t = _trend(rows, p0, key)
+        have = sorted({r["phi_g"] for r in rows if r["P0"] == p0})
+        if t is None:
+            add(text, p0, f"d {key} / d phi_g", "–", None, "not resolved")
+            continue
+        sl, er, z, used = t
+        left = [g for g in have if g not in used]
+        add(text, p0, f"d {key} / d phi_g" + (f" (without phi_g = {', '.join(f'{g:g}' for g in left)}: no value "
+                                               "with an error)" if left else ""),
+            f"{sl:.3g} +- {er:.2g}", z, _read(z, sign, flat))
+    rs = [r for r in rows if r["P0"] == near and np.isfinite(r["eps_Y"]) and np.isfinite(r["nu"])
+          and np.isfinite(r["eps_Y_err"]) and r["eps_Y_err"] > 0]
+    text = "eps_Y falls as nu grows, as the EFT says (Fig. 3B)"
+    if len(rs) >= 2 and np.ptp([r["nu"] for r in rs]) > 0:
+        sl, er = weighted_slope([r["nu"] for r in rs], np.log([r["eps_Y"] for r in rs]),
+                                [r["eps_Y_err"] / r["eps_Y"] for r in rs])
+        lo, hi = min(r["nu"] for r in rs), max(r["nu"] for r in rs)
+        pred = (math.log(eft_eps_Y(hi)[0]) - math.log(eft_eps_Y(lo)[0])) / (hi - lo)
+        add(text, near, f"d ln eps_Y / d nu over nu = {lo:.2f}-{hi:.2f} (EFT: {pred:.3g})", f"{sl:.3g} +- {er:.2g}",
+            sl / er, _read(sl / er, -1))
+    else:
+        add(text, near, "d ln eps_Y / d nu", "–", None, "not resolved")
+    return out
 
 
 #: Poisson ratio of the EFT curve next to Fig. 3B (the paper's Fig. 2: r = 0.97, near the
@@ -497,11 +608,7 @@ def eft_trend(rows) -> list:
             lines.append(f"P0 = {p0:g}: EFT comparison needs nu to vary with phi_g")
             continue
         y = np.log([r["eps_Y"] for r in rs])
-        e = np.array([r["eps_Y_err"] / r["eps_Y"] for r in rs])
-        w = 1 / e ** 2
-        A = np.vstack([nu, np.ones_like(nu)]).T
-        cov = np.linalg.inv(A.T @ (A * w[:, None]))
-        slope, err = (cov @ (A.T @ (w * y)))[0], math.sqrt(cov[0, 0])
+        slope, err = weighted_slope(nu, y, [r["eps_Y_err"] / r["eps_Y"] for r in rs])
         lo, hi = float(np.min(nu)), float(np.max(nu))
         pred = (math.log(eft_eps_Y(hi)[0]) - math.log(eft_eps_Y(lo)[0])) / (hi - lo) if hi > lo else float("nan")
         lines.append(f"P0 = {p0:g}: d ln eps_Y / d nu measured {slope:.3g} +- {err:.2g}, EFT (r = {EFT_POISSON:g}) "
