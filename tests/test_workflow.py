@@ -402,6 +402,8 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     w6 = work_left(s["rows"], costs, {(0.01, 0.5): 6})        # two more planned than made
     assert w6["not_started_hours"] == pytest.approx(2 * (ca["quench_seconds"] + ca["aqs_seconds"]) / 3600)
     assert w6["started_hours"] == pytest.approx(w["started_hours"]) and w6["groups_without_finished"] == []
+    lone = work_left([dict(stage="shear", p0=None, phi_g=None, strain=0.0)], [{}])  # a record without its group
+    assert lone["total_hours"] == 0 and lone["samples_without_group"] == 1
     assert "work left by the finished samples' mean cost" in text and "P0 = 10, phi_g = 0.5" in text
     assert {p.name: p.read_bytes() for p in (out / "samples").glob("*.h5*")} == before
     with pytest.raises(FileNotFoundError, match="no samples/"):

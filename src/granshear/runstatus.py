@@ -161,8 +161,9 @@ def work_left(rows, costs, planned_groups=None) -> dict:
     seconds per step; a sample before its shear (quenching, queued) the group's mean quench and
     shear; a planned sample not yet created the same. Preparations (swap MC) are not counted (a
     few % at N = 1000, and shared). Returns ``started_hours``, ``not_started_hours``,
-    ``total_hours`` and ``groups_without_finished`` (groups with work left but no finished sample
-    to cost it by: their work is not in the totals)."""
+    ``total_hours``, ``groups_without_finished`` (groups with work left but no finished sample
+    to cost it by: their work is not in the totals) and ``samples_without_group`` (unfinished
+    stores whose record names no (P0, phi_g): not in the totals either)."""
     fin = {}
     for r, c in zip(rows, costs):
         if r["stage"] == "finished" and _group(r) is not None:
@@ -182,10 +183,11 @@ def work_left(rows, costs, planned_groups=None) -> dict:
         if m is None:
             unknown.add(g)
             continue
-        if r["stage"] == "shear" and m["step"] is not None and r.get("max_strain") is not None:
-            step = r.get("step")
-            left = max(0.0, (r["max_strain"] - r["strain"]) / step) if step else 0.0
-            started += left * m["step"]
+        if r["stage"] == "shear":
+            if m["step"] is not None and r.get("step") and r.get("max_strain") is not None:
+                started += max(0.0, (r["max_strain"] - r["strain"]) / r["step"]) * m["step"]
+            else:  # (no step recorded with the sample: the group's whole shear, an upper bound)
+                started += m["aqs"]
         elif r["stage"] == "quench":
             started += m["aqs"]
         else:
@@ -201,7 +203,8 @@ def work_left(rows, costs, planned_groups=None) -> dict:
             else:
                 unknown.add(g)
     return dict(started_hours=started / 3600, not_started_hours=missing / 3600, total_hours=(started + missing) / 3600,
-                groups_without_finished=sorted(x for x in unknown if x is not None))
+                groups_without_finished=sorted(x for x in unknown if x is not None),
+                samples_without_group=sum(1 for r in rows if r["stage"] != "finished" and _group(r) is None))
 
 
 def run_status(folder) -> dict:
@@ -264,12 +267,14 @@ def format_status(s: dict, workers: int = 2) -> str:
         c = s["cost"]
         lines.append(f"work stored so far: {c['core_hours']:.1f} core-hours (swap MC {c['swapmc_hours']:.1f}, quench "
                      f"{c['quench_hours']:.1f}, AQS {c['aqs_hours']:.1f}; {c['preparations']} preparations counted once)")
-    if "work_left" in s and (s["work_left"]["total_hours"] or s["work_left"]["groups_without_finished"]):
-        w = s["work_left"]
+    w = s.get("work_left")
+    if w and (w["total_hours"] or w["groups_without_finished"] or w.get("samples_without_group")):
         lines.append(f"work left by the finished samples' mean cost per (P0, phi_g): ~{w['total_hours']:.1f} core-hours"
                      f" (started samples {w['started_hours']:.1f}, not started {w['not_started_hours']:.1f}; swap MC not"
                      f" counted), ~{w['total_hours'] / workers:.1f} h on {workers} busy worker(s)"
                      + (f"; groups with no finished sample yet, not counted: "
                         f"{', '.join(f'P0 = {a:g}, phi_g = {b:g}' for a, b in w['groups_without_finished'])}"
-                        if w["groups_without_finished"] else ""))
+                        if w["groups_without_finished"] else "")
+                     + (f"; {w['samples_without_group']} unfinished store(s) without (P0, phi_g) in their record, "
+                        "not counted" if w.get("samples_without_group") else ""))
     return "\n".join(lines)
