@@ -156,8 +156,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("out")
     r.set_defaults(func=cmd_restore)
 
-    t = sub.add_parser("status", help="how far a run folder of a scene has got: per sample its stage, strain "
-                                      "and cost so far (granshear.runstatus; reads only)")
+    t = sub.add_parser("status", help="how far a run folder of a scene has got: per sample its stage, strain, "
+                                      "whether a live process works on it, and cost so far; the core-hours "
+                                      "stored and the work left (granshear.runstatus; reads only)",
+                       description="Per sample store: its stage (finished, shear, quench, quenching, queued, swap MC), "
+                                   "strain, AQS hours and seconds per step, and whether the process named by its lock "
+                                   "file still lives (a shear without one is 'stopped': it resumes from its last "
+                                   "checkpoint when the run is started again). Then the core-hours stored so far and "
+                                   "the work left, each unfinished or planned sample costed by the finished samples "
+                                   "of its (P0, phi_g) group. Reads only.")
     t.add_argument("out", help="the run folder (with params.json, samples/)")
     t.add_argument("--json", action="store_true", help="print the status as JSON")
     t.add_argument("--workers", type=int, default=2, help="workers the rest of the run will have, for the wall "
