@@ -450,3 +450,17 @@ def test_cost_of_a_run_folder_counts_every_stage_once(tmp_path):
     rows, text = fig3.cost_table({(1e-2, 0.5): [a], (10.0, 0.5): [b]}, workers=2)
     assert [r["samples"] for r in rows] == ["1", "1"] and f"{tot['core_hours']:.1f} core-hours" in text
     assert float(rows[0]["core-h"]) == pytest.approx(tot["core_hours"], abs=0.006)
+
+
+def test_cost_estimate_in_the_units_a_run_is_planned_with():
+    """format_cost: minutes up to 2 h, hours up to 2 days, days beyond; a run of more than two
+    days on its workers is also costed on 100 and 1000 workers, a sample being one task
+    (ceil(samples / workers) samples of the mean length)."""
+    from granshear.workflow import format_cost
+
+    assert "(~45 min wall on 2 worker(s);" in format_cost(1.5 * 3600, 10, 2)
+    assert "(~5.0 h wall on 2 worker(s);" in format_cost(10 * 3600, 64, 2)
+    big = format_cost(1152 * 100 * 3600, 1152, 2)      # 1152 samples of 100 core-hours
+    assert "1.2e+05 core-hours" in big and "~2400 days wall on 2 worker(s)" in big
+    assert "~50 days on 100 workers" in big and "~8.3 h" not in big and "~8 days on 1000 workers" in big
+    assert "workers;" not in format_cost(10 * 3600, 64, 2)  # (no cluster figures for a day-long run)

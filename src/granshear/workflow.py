@@ -195,10 +195,31 @@ def prepare_out(out, params: dict, count_keys=("samples",)) -> Path:
     return out
 
 
+def _duration(seconds: float) -> str:
+    """A wall time in the unit a person plans with: minutes up to 2 h, hours up to 2 days, days."""
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 172800:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.0f} days"
+
+
+#: cluster sizes the estimate of a run too long for one machine is also given for
+CLUSTER_WORKERS = (100, 1000)
+
+
 def format_cost(core_seconds: float, n_samples: int, workers: int) -> str:
+    """The printed estimate: core-hours, the wall time on ``workers`` (and, for a run of more than
+    two days there, on `CLUSTER_WORKERS` workers too: a sample is one task, so with samples of
+    the mean length the wall time is ceil(samples / workers) samples long)."""
     wall = core_seconds / max(workers, 1)
+    more = ""
+    if wall > 172800 and n_samples > workers:
+        per = core_seconds / max(n_samples, 1)
+        more = "; " + ", ".join(f"~{_duration(math.ceil(n_samples / w) * per)} on {w} workers"
+                                for w in CLUSTER_WORKERS if w > workers)
     return (f"estimated cost: {core_seconds / 3600:.2g} core-hours for {n_samples} samples "
-            f"(~{wall / 60:.0f} min wall on {workers} worker(s); measured on a loaded 2-core machine, "
+            f"(~{_duration(wall)} wall on {workers} worker(s){more}; measured on a loaded 2-core machine, "
             "pipeline.estimate_sample_seconds: small N runs up to ~2x faster on free cores)")
 
 
