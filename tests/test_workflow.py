@@ -373,6 +373,7 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     s = run_status(out)
     a, b, c, d = s["rows"]
     assert c["stage"] == "quenching" and "strain" not in c and c["writer_pid"] == os.getpid()
+    assert c["writer_since"][:10] == time.strftime("%Y-%m-%d")  # (when this process took c up)
     assert d["stage"] == "shear" and d["writer_alive"] is False and d["strain"] == pytest.approx(0.002)
     assert a["stage"] == "finished" and a["strain"] == pytest.approx(0.004) and a["remaining_hours"] == 0
     assert b["stage"] == "shear" and b["strain"] == pytest.approx(0.004) and b["steps"] == 2
@@ -386,6 +387,7 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     assert "1 finished of 6 planned, 2 under way" in text and "1 waiting" in text and "2 not started" in text
     assert text.count(" min ago") == 3  # (the three unfinished samples)
     assert [ln.startswith("d.h5") for ln in text.splitlines() if "stopped (no live writer)" in ln] == [True]
+    assert [ln.startswith("c.h5") for ln in text.splitlines() if "(taken up " in ln] == [True]
     # the work stored so far: a's stages, b's and d's shears (no swap MC), the preparation a and c share counted once
     assert s["cost"]["preparations"] == 1 and "work stored so far:" in text
     aqs_s = [float(np.sum(Store(out / "samples" / f"{x}.h5", create=False).read_log("shear")["wall_time"][1:]))

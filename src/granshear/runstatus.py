@@ -31,7 +31,8 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     host), "swap MC" or "created"), ``writer_alive`` (`granshear.storelock.writer`: True, False
     when no live process writes the store — a finished one, one waiting for a worker, or one whose
     worker was killed, which resumes from its last checkpoint when the run is started again —
-    or None when its writer ran on another host) and ``writer_pid``; for a shear its ``strain``,
+    or None when its writer ran on another host), ``writer_pid`` and ``writer_since`` (when that
+    process took the store up, from its lock record); for a shear its ``strain``,
     ``max_strain``, ``steps``, ``aqs_hours`` (wall so far), ``recent_seconds_per_step``,
     ``unjammed_now`` (last P < 1e-8) and ``remaining_hours``; ``written_minutes_ago`` (the store's
     last write: a worker that recomputes a sample from its last checkpoint writes nothing new for
@@ -49,6 +50,7 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     # while: how long ago it was last written says whether anything is still at work on it)
     d = dict(store=Path(path).name, stage="created", writer_alive=alive,
              writer_pid=w.get("pid") if alive is not False else None,
+             writer_since=w.get("since") if alive is not False else None,
              written_minutes_ago=(time.time() - Path(path).stat().st_mtime) / 60)
     sample = st.run_attrs("sample") if "sample" in runs else {}
     params = sample.get("params", {})
@@ -253,6 +255,9 @@ def format_status(s: dict, workers: int = 2) -> str:
         flag = " unjammed" if r.get("unjammed_now") and r["stage"] != "finished" else ""
         if r["stage"] == "shear" and r.get("writer_alive") is False:
             flag += " stopped (no live writer)"
+        if r["stage"] == "quenching" and r.get("writer_since"):
+            # (the lock record's time: when the worker took the sample up, i.e. about when its quench began)
+            flag += f" (taken up {str(r['writer_since'])[11:16]})"
         lines.append(f"{r['store']:32s} {r['stage']:13s} {strain:>13s} {f(r.get('aqs_hours'), '6.2f')} "
                      f"{f(r.get('recent_seconds_per_step'), '7.1f')} {f(r.get('remaining_hours'), '7.2f')} "
                      f"{_ago(r) if r['stage'] != 'finished' else '':>8s}{flag}")
