@@ -373,7 +373,9 @@ def test_status_of_a_run_folder(tmp_path, capsys):
     s = run_status(out)
     a, b, c, d = s["rows"]
     assert c["stage"] == "quenching" and "strain" not in c and c["writer_pid"] == os.getpid()
-    assert c["writer_since"][:10] == time.strftime("%Y-%m-%d")  # (when this process took c up)
+    import datetime
+    taken = datetime.datetime.strptime(c["writer_since"], "%Y-%m-%dT%H:%M:%S%z").timestamp()
+    assert 0 <= time.time() - taken < 600  # (when this process took c up, minutes ago at most)
     assert d["stage"] == "shear" and d["writer_alive"] is False and d["strain"] == pytest.approx(0.002)
     assert a["stage"] == "finished" and a["strain"] == pytest.approx(0.004) and a["remaining_hours"] == 0
     assert b["stage"] == "shear" and b["strain"] == pytest.approx(0.004) and b["steps"] == 2
