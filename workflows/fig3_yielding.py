@@ -443,20 +443,17 @@ def claim(rows) -> str:
         scan = [k for k in rs[0] if k.startswith("nu_from") and not k.endswith("_err")]
         # (overshoot: a column added after the first tables; rows without it are read as they are)
         for key in (k for k in ("nu", *scan, "eps_Y", "sigma_Y", "eps_peak", "eps_b", "overshoot") if k in rs[0]):
-            y = np.array([r[key] for r in rs])
-            e = np.array([r[f"{key}_err"] for r in rs])
             # NOTE: an error-weighted slope uses the values that have an error: one whose error
             # could not be estimated (e.g. the peak fit failing on most bootstrap resamples) has
             # no weight to give, and is named instead of being given an arbitrary one
-            ok = np.isfinite(y) & np.isfinite(e) & (e > 0)
-            left = [f"{g:g}" for g, yy, ok_ in zip(pg, y, ok) if np.isfinite(yy) and not ok_]
+            slope, err, _, used = _trend(rows, p0, key)
+            left = [f"{g:g}" for g, r in zip(pg, rs) if np.isfinite(r[key]) and g not in used]
             note = f", without phi_g = {', '.join(left)} (no error)" if left else ""
-            if key != "eps_b" and any(r.get("error_method") == "fit" for r, ok_ in zip(rs, ok) if ok_):
+            if key != "eps_b" and any(r.get("error_method") == "fit" for r in rs if r["phi_g"] in used):
                 note += ", fit errors (< 3 samples: not the scatter between samples, too small)"
-            if ok.sum() < 2:
-                lines.append(f"P0 = {p0:g}: {key} not determined: values with errors at {int(ok.sum())} phi_g{note}")
+            if slope is None:
+                lines.append(f"P0 = {p0:g}: {key} not determined: values with errors at {len(used)} phi_g{note}")
                 continue
-            slope, err = weighted_slope(pg[ok], y[ok], e[ok])
             trend = "rises" if slope > 2 * err else "falls" if slope < -2 * err else "is flat within 2 sigma"
             lines.append(f"P0 = {p0:g}: {key} {trend} with phi_g (slope {slope:.3g} +- {err:.2g}, "
                          f"{abs(slope) / err:.1f} sigma{note})")
@@ -464,16 +461,33 @@ def claim(rows) -> str:
     return "; ".join(lines)
 
 
-def _trend(rows, p0, key, x="phi_g"):
-    """(slope, err, z, phi_g used) of ``key`` against ``x`` at ``p0`` over the rows with an
-    error; None with fewer than 2."""
+def _trend(rows, p0, key):
+    """(slope, err, z, phi_g used): the error-weighted slope of ``key`` against phi_g at ``p0``
+    over the rows whose value has an error (those are ``used``); slope, err, z are None with
+    fewer than 2."""
     rs = sorted([r for r in rows if r["P0"] == p0 and key in r], key=lambda r: r["phi_g"])
-    rs = [r for r in rs if np.isfinite(r[key]) and np.isfinite(r.get(f"{key}_err", math.nan))
-          and r[f"{key}_err"] > 0 and np.isfinite(r[x])]
-    if len(rs) < 2 or np.ptp([r[x] for r in rs]) == 0:
-        return None
-    sl, er = weighted_slope([r[x] for r in rs], [r[key] for r in rs], [r[f"{key}_err"] for r in rs])
-    return sl, er, sl / er, [r["phi_g"] for r in rs]
+    rs = [r for r in rs if np.isfinite(r[key]) and np.isfinite(r.get(f"{key}_err", math.nan)) and r[f"{key}_err"] > 0]
+    used = [r["phi_g"] for r in rs]
+    if len(rs) < 2:
+        return None, None, None, used
+    sl, er = weighted_slope(used, [r[key] for r in rs], [r[f"{key}_err"] for r in rs])
+    return sl, er, sl / er, used
+
+
+def _eft_slope(rows, p0):
+    """(measured d ln eps_Y / d nu, its error, nu_lo, nu_hi, the EFT's over [nu_lo, nu_hi]) at
+    ``p0`` over the phi_g with eps_Y (with an error) and nu > 0, or a str saying why not."""
+    rs = [r for r in rows if r["P0"] == p0 and np.isfinite(r["eps_Y"]) and np.isfinite(r["nu"]) and r["nu"] > 0
+          and np.isfinite(r["eps_Y_err"]) and r["eps_Y_err"] > 0]
+    if len(rs) < 2:
+        return "needs eps_Y with an error and nu at >= 2 phi_g"
+    nu = np.array([r["nu"] for r in rs])
+    if np.ptp(nu) == 0:
+        return "needs nu to vary with phi_g"
+    slope, err = weighted_slope(nu, np.log([r["eps_Y"] for r in rs]), [r["eps_Y_err"] / r["eps_Y"] for r in rs])
+    lo, hi = float(np.min(nu)), float(np.max(nu))
+    pred = (math.log(eft_eps_Y(hi)[0]) - math.log(eft_eps_Y(lo)[0])) / (hi - lo)
+    return slope, err, lo, hi, pred
 
 
 def _read(z, sign, flat_holds=False):
@@ -538,28 +552,23 @@ def paper_claims(rows) -> list:
             (near, "sigma_Y", "sigma_Y rises with phi_g (Fig. 3A, B)", +1, False),
             (over, "eps_Y", "over-compressed eps_Y does not fall with phi_g (Fig. S14)", -1, True),
             (over, "sigma_Y", "over-compressed sigma_Y rises with phi_g (Fig. S14)", +1, False)):
-        t = _trend(rows, p0, key)
+        sl, er, z, used = _trend(rows, p0, key)
         have = sorted({r["phi_g"] for r in rows if r["P0"] == p0})
-        if t is None:
+        if sl is None:
             add(text, p0, f"d {key} / d phi_g", "–", None, "not resolved")
             continue
-        sl, er, z, used = t
         left = [g for g in have if g not in used]
         add(text, p0, f"d {key} / d phi_g" + (f" (without phi_g = {', '.join(f'{g:g}' for g in left)}: no value "
                                                "with an error)" if left else ""),
             f"{sl:.3g} +- {er:.2g}", z, _read(z, sign, flat))
-    rs = [r for r in rows if r["P0"] == near and np.isfinite(r["eps_Y"]) and np.isfinite(r["nu"])
-          and np.isfinite(r["eps_Y_err"]) and r["eps_Y_err"] > 0]
     text = "eps_Y falls as nu grows, as the EFT says (Fig. 3B)"
-    if len(rs) >= 2 and np.ptp([r["nu"] for r in rs]) > 0:
-        sl, er = weighted_slope([r["nu"] for r in rs], np.log([r["eps_Y"] for r in rs]),
-                                [r["eps_Y_err"] / r["eps_Y"] for r in rs])
-        lo, hi = min(r["nu"] for r in rs), max(r["nu"] for r in rs)
-        pred = (math.log(eft_eps_Y(hi)[0]) - math.log(eft_eps_Y(lo)[0])) / (hi - lo)
+    e = _eft_slope(rows, near)
+    if isinstance(e, str):
+        add(text, near, "d ln eps_Y / d nu", "–", None, "not resolved")
+    else:
+        sl, er, lo, hi, pred = e
         add(text, near, f"d ln eps_Y / d nu over nu = {lo:.2f}-{hi:.2f} (EFT: {pred:.3g})", f"{sl:.3g} +- {er:.2g}",
             sl / er, _read(sl / er, -1))
-    else:
-        add(text, near, "d ln eps_Y / d nu", "–", None, "not resolved")
     return out
 
 
@@ -598,19 +607,11 @@ def eft_trend(rows) -> list:
     the relative size of the trend, not eps_Y itself (its strain unit is not the packing's)."""
     lines = []
     for p0 in sorted({r["P0"] for r in rows}):
-        rs = [r for r in rows if r["P0"] == p0 and np.isfinite(r["eps_Y"]) and np.isfinite(r["nu"]) and r["nu"] > 0
-              and np.isfinite(r["eps_Y_err"]) and r["eps_Y_err"] > 0]
-        if len(rs) < 2:
-            lines.append(f"P0 = {p0:g}: EFT comparison needs eps_Y with an error and nu at >= 2 phi_g")
+        e = _eft_slope(rows, p0)
+        if isinstance(e, str):
+            lines.append(f"P0 = {p0:g}: EFT comparison {e}")
             continue
-        nu = np.array([r["nu"] for r in rs])
-        if np.ptp(nu) == 0:
-            lines.append(f"P0 = {p0:g}: EFT comparison needs nu to vary with phi_g")
-            continue
-        y = np.log([r["eps_Y"] for r in rs])
-        slope, err = weighted_slope(nu, y, [r["eps_Y_err"] / r["eps_Y"] for r in rs])
-        lo, hi = float(np.min(nu)), float(np.max(nu))
-        pred = (math.log(eft_eps_Y(hi)[0]) - math.log(eft_eps_Y(lo)[0])) / (hi - lo) if hi > lo else float("nan")
+        slope, err, lo, hi, pred = e
         lines.append(f"P0 = {p0:g}: d ln eps_Y / d nu measured {slope:.3g} +- {err:.2g}, EFT (r = {EFT_POISSON:g}) "
                      f"{pred:.3g} over nu = {lo:.2f}-{hi:.2f}")
     return lines
