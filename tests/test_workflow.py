@@ -142,6 +142,33 @@ def test_sample_max_step_is_recorded_only_when_set(tmp_path):
             sample_task(bad, tmp_path / "a.h5")
 
 
+def test_sample_checkpoint_interval_is_recorded_only_when_set(tmp_path):
+    """Task key checkpoint_every (the AQS checkpoint interval, part of the shear's identity): a
+    task without it records no such key and shears with the default 50; one with it checkpoints
+    there; a stored sample asked for with another interval is refused, naming it; a bad value
+    is refused by name before anything is written."""
+    task = dict(key="s", n=24, d=3, phi_g=None, phi_start=0.62, max_strain=0.01, step=2e-3, dphi0=1e-3,
+                dphi_min=1e-5)
+    sample_task(task, tmp_path / "f.h5")
+    st = Store(tmp_path / "f.h5", create=False)
+    assert "checkpoint_every" not in st.run_attrs("sample")["params"]
+    assert st.run_attrs("shear")["params"]["checkpoint_every"] == 50
+    a = sample_task(dict(task, checkpoint_every=2), tmp_path / "a.h5")
+    sa = Store(tmp_path / "a.h5", create=False)
+    assert sa.run_attrs("sample")["params"]["checkpoint_every"] == 2
+    assert sa.run_attrs("shear")["params"]["checkpoint_every"] == 2
+    assert sa.read_run_packing("shear", "checkpoint").info["checkpoint_step"] == 4   # 5 steps: the last at 4
+    # up to the first checkpoint where they differ (step 2) both runs are the same computation, bit for bit
+    b, c = st.read_log("shear"), sa.read_log("shear")
+    assert a["n_steps"] == 5 and np.array_equal(c["stress"][:3], b["stress"][:3])
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        sample_task(dict(task, checkpoint_every=3), tmp_path / "a.h5")
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="checkpoint_every .* must be None"):
+            sample_task(dict(task, checkpoint_every=bad), tmp_path / f"bad{bad}.h5")
+        assert not (tmp_path / f"bad{bad}.h5").exists()
+
+
 def test_quickstart_ensemble_tiny(tmp_path):
     """The README's main job (quickstart, ensemble preset) at a tiny size: per-sample tau_alpha
     coverage and cost, one GroupAnalysis per (phi_g, P0), the hardening verdict and the figure;

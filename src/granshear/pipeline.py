@@ -22,7 +22,7 @@ __all__ = ["sample_task", "prepare_task", "SAMPLE_DEFAULTS", "PREP_KEYS"]
 SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
-    max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None, aqs_maxiter=None,
+    max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None, aqs_maxiter=None, checkpoint_every=None,
 )
 # NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
 # `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
@@ -41,7 +41,11 @@ SAMPLE_DEFAULTS = dict(
 # is bit for bit the same with a larger one), so it is left out of the comparison with a stored
 # sample and may be raised to resume a sample whose step ran out of it; the shear run records
 # each change (``budget_changes``)
-OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter")
+# checkpoint_every (None = the shear's default, 50 steps) is the AQS checkpoint interval: part of
+# the shear run's identity (the LAMMPS restarts fall there), so recorded only when set, like the
+# others. A checkpoint costs ~0.08 s (docs/reliability.md); a killed sample loses the steps since
+# its last one, so runs whose steps take minutes (N = 8000) want a few steps, not 50.
+OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter", "checkpoint_every")
 #: task keys that bound the effort only, never the result: not compared with a stored sample
 BUDGET_KEYS = ("aqs_maxiter",)
 #: the stationarity check of a min_tau preparation: Z of the last two chunks within this many
@@ -216,6 +220,10 @@ def sample_task(task: dict, path) -> dict:
     if t["aqs_maxiter"] is not None and (isinstance(t["aqs_maxiter"], bool) or not isinstance(
             t["aqs_maxiter"], (int, np.integer)) or t["aqs_maxiter"] < 1):
         raise ValueError(f"aqs_maxiter must be None (FireParams' default) or an integer >= 1, got {t['aqs_maxiter']!r}")
+    if t["checkpoint_every"] is not None and (isinstance(t["checkpoint_every"], bool) or not isinstance(
+            t["checkpoint_every"], (int, np.integer)) or t["checkpoint_every"] < 1):
+        raise ValueError(f"checkpoint_every (AQS steps between checkpoints) must be None (the default, 50) or an "
+                         f"integer >= 1, got {t['checkpoint_every']!r}")
     if t["aqs_minimizer"] is not None:
         from .minimizers import MINIMIZERS
         if t["aqs_minimizer"] not in MINIMIZERS:
@@ -272,6 +280,8 @@ def sample_task(task: dict, path) -> dict:
         adaptive["minimizer"] = t["aqs_minimizer"]
     if t["aqs_maxiter"] is not None:
         adaptive["maxiter"] = int(t["aqs_maxiter"])
+    if t["checkpoint_every"] is not None:
+        adaptive["flush_every"] = int(t["checkpoint_every"])
     from .lammps_runtime import FireParams, NotConvergedError
 
     try:
