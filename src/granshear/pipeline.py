@@ -217,13 +217,12 @@ def sample_task(task: dict, path) -> dict:
     if unknown:
         raise ValueError(f"unknown sample parameter(s) {sorted(unknown)}; known: {sorted(t)}")
     t.update({k: v for k, v in task.items() if k != "key"})
-    if t["aqs_maxiter"] is not None and (isinstance(t["aqs_maxiter"], bool) or not isinstance(
-            t["aqs_maxiter"], (int, np.integer)) or t["aqs_maxiter"] < 1):
-        raise ValueError(f"aqs_maxiter must be None (FireParams' default) or an integer >= 1, got {t['aqs_maxiter']!r}")
-    if t["checkpoint_every"] is not None and (isinstance(t["checkpoint_every"], bool) or not isinstance(
-            t["checkpoint_every"], (int, np.integer)) or t["checkpoint_every"] < 1):
-        raise ValueError(f"checkpoint_every (AQS steps between checkpoints) must be None (the default, 50) or an "
-                         f"integer >= 1, got {t['checkpoint_every']!r}")
+    for key, what in (("aqs_maxiter", "aqs_maxiter must be None (FireParams' default)"),
+                      ("checkpoint_every", "checkpoint_every (AQS steps between checkpoints) must be None (the "
+                                           "default, 50)")):
+        v = t[key]
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
+            raise ValueError(f"{what} or an integer >= 1, got {v!r}")
     if t["aqs_minimizer"] is not None:
         from .minimizers import MINIMIZERS
         if t["aqs_minimizer"] not in MINIMIZERS:
