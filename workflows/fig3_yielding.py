@@ -54,7 +54,8 @@ PRESETS = {
     # preparation; ~0.5 core-hours more than the former fixed 3e5 sweeps, which covered < 1-2
     # tau_alpha at 0.64: the README's local run, `--set min_tau=none --set sweeps=300000`)
     "local": dict(n=500, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=6,
-                  sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
+                  sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
+                  step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
                   aqs_maxiter=1_000_000),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session
