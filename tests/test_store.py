@@ -85,6 +85,18 @@ def test_log_append_and_failed_transaction_rolls_back(tmp_path):
     assert not (tmp_path / "s.h5.tmp").exists()
 
 
+def test_text_log_column_refuses_to_truncate(tmp_path):
+    """A text column is fixed-width (its first rows'): a longer value appended later is refused,
+    not cut (a quench's log grows by checkpoints: 'jam' first, 'compress' later)."""
+    st = Store(tmp_path / "s.h5")
+    st.create_run("r", "test", {})
+    st.append_log("r", {"phase": np.array([b"jam", b"jam"])})
+    with pytest.raises(ValueError, match="at most 3 bytes: appending b'compress' would truncate it"):
+        st.append_log("r", {"phase": np.array([b"compress"])})
+    st.append_log("r", {"phase": np.array([b"j"])})
+    assert st.read_log("r")["phase"].tolist() == [b"jam", b"jam", b"j"]
+
+
 def test_step_log_writer_batches(tmp_path):
     st = Store(tmp_path / "s.h5")
     st.create_run("r", "t", {})

@@ -34,7 +34,7 @@ from .minimizers import relax as relax_min, resolve_minimizer
 from .packing import Packing
 from .provenance import provenance
 
-__all__ = ["QuenchProtocol", "QuenchResult", "quench"]
+__all__ = ["QuenchProtocol", "QuenchResult", "quench", "store_quench"]
 
 
 @dataclass
@@ -52,6 +52,8 @@ class QuenchProtocol:
     k_v: float = 1e3
     pair: str = "types"
     fire: FireParams = field(default_factory=FireParams)
+    #: minimisations between checkpoints (None: none, one LAMMPS instance throughout)
+    checkpoint_every: Optional[int] = None
 
     def validate(self):
         for name in ("e_jam", "dphi0", "dphi_min", "dphi_p", "k_v"):
@@ -62,8 +64,16 @@ class QuenchProtocol:
             raise ValueError(f"dphi_min ({self.dphi_min}) must be smaller than dphi0 ({self.dphi0})")
         if self.p_rtol is not None and not (0 < self.p_rtol < 1):
             raise ValueError(f"p_rtol must be in (0, 1) or None, got {self.p_rtol!r}")
+        ce = self.checkpoint_every
+        if ce is not None and (isinstance(ce, bool) or not isinstance(ce, (int, np.integer)) or ce < 1):
+            raise ValueError(f"checkpoint_every (minimisations between checkpoints) must be None or an integer "
+                             f">= 1, got {ce!r}")
         self.fire.validate()
         return self
+
+
+#: protocol fields recorded in a quench's params only when set (so stored quenches keep their identity)
+OPTIONAL_FIELDS = ("checkpoint_every",)
 
 
 @dataclass
@@ -116,60 +126,130 @@ def _protocol(protocol: Optional[QuenchProtocol], kw: dict) -> QuenchProtocol:
     return proto.validate()
 
 
+#: columns of the quench's step log (one row per minimisation)
+LOG_KEYS = ("phase", "phi", "dphi", "jammed", "energy_per_particle", "pressure", "iterations", "mean_force", "status")
+#: info key of a checkpoint packing that holds the protocol's state (stripped before a session opens from it)
+STATE_KEY = "quench_state"
+#: the packings a checkpoint stores beside "checkpoint" (labels in the run), by state name
+AUX_PACKINGS = dict(jammed="jammed", prev="checkpoint_prev", lo="checkpoint_lo", best="checkpoint_best")
+
+
 def quench(packing: Packing, p0: float, protocol: Optional[QuenchProtocol] = None, progress: bool = False,
-           log_path=None, **kw) -> QuenchResult:
+           log_path=None, *, store=None, run: str = "quench", resume: bool = False, overwrite: bool = False,
+           **kw) -> QuenchResult:
     """Quench ``packing`` to jamming (phi_j), then compress it to pressure ``p0``.
 
     Parameters: ``p0`` > 0 in units k_v/D^d (paper: 1e-2 near jamming, 10 over-compressed);
     protocol fields (``e_jam``, ``dphi0``, ``dphi_min``, ``dphi_p``, ``p_rtol``, ``k_v``,
-    ``pair``, ...), ``minimizer`` (a name of `granshear.minimizers.MINIMIZERS`; every
-    minimisation goes through `granshear.minimizers.relax`) and FIRE fields (``tol``, ``dt``,
-    ``tmax``, ``min_style``, ``maxiter``) as keywords. Raises `NotConvergedError` if any minimisation fails (never accepted silently).
+    ``pair``, ``checkpoint_every``, ...), ``minimizer`` (a name of
+    `granshear.minimizers.MINIMIZERS`; every minimisation goes through
+    `granshear.minimizers.relax`) and FIRE fields (``tol``, ``dt``, ``tmax``, ``min_style``,
+    ``maxiter``) as keywords. Raises `NotConvergedError` if any minimisation fails (never
+    accepted silently).
+
+    Store and resume: with ``store`` (a `granshear.store.Store`) the quench is stored as run
+    ``run`` (created at the start: params, the start packing; finished at the end: the step
+    log, the jammed and P0 packings and the result, as `store_quench` writes them). With
+    ``checkpoint_every`` = K every K-th minimisation is a checkpoint: the log so far, the current
+    packing with the protocol's state and the packings it needs again (the jammed state, the
+    bracketing states of the refinement) in one transaction, AND a fresh LAMMPS instance opened
+    from that packing, exactly what a resume does, so that a resumed quench is the same quench
+    bit for bit (`granshear.shear.checkpoints` explains why). ``resume=True`` continues an
+    unfinished stored run from its last checkpoint (its parameters and start must be these:
+    ValueError naming what differs), or starts it again when it has none; ``overwrite=True``
+    replaces a stored run. The interval is part of the quench's identity (recorded only when
+    set, so quenches stored without it keep theirs).
     """
     if not isinstance(packing, Packing):
         raise TypeError(f"packing must be a granshear.Packing, got {type(packing).__name__}")
     if not (isinstance(p0, (int, float, np.floating)) and p0 > 0 and math.isfinite(p0)):
         raise ValueError(f"p0 (target pressure) must be a finite number > 0, got {p0!r}")
     proto = _protocol(protocol, dict(kw))
+    params = dict(p0=float(p0), **{k: getattr(proto, k) for k in QuenchProtocol.__dataclass_fields__
+                                   if k != "fire" and not (k in OPTIONAL_FIELDS and getattr(proto, k) is None)},
+                  fire=proto.fire.__dict__)
     t0 = time.perf_counter()
-    log = {k: [] for k in ("phase", "phi", "dphi", "jammed", "energy_per_particle", "pressure", "iterations",
-                           "mean_force", "status")}
-    n_min = 0
-    iters = 0
+    state, aux, log = _begin(store, run, packing, params, resume, overwrite)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(desc="quench", unit=" minimisations", leave=False)
+        bar = tqdm(desc="quench", unit=" minimisations", leave=False, initial=state["n_min"])
+    start_pk = packing if state["stage"] == "start" else _session_packing(aux.pop("checkpoint"))
+    held = [LammpsSession(start_pk, k_v=proto.k_v, pair=proto.pair, log=log_path,
+                          log_append=state["stage"] != "start")]  # (the session now open: a checkpoint replaces it)
+    if state["stage"] != "start":
+        held[0]._evaluate()  # (as after the checkpoint's own reopening: the computes are current)
+    try:
+        final, epa = _run(held, p0, proto, state, aux, log, bar, log_path,
+                          lambda ck: _checkpoint(store, run, ck, aux, log, t0, state))
+    finally:
+        held[0].close()
+        if bar is not None:
+            bar.close()
+    pj = aux["jammed"]
+    cz = coordination(final)
+    cj = coordination(pj)
+    wall = state["wall"] + time.perf_counter() - t0
+    conv = dict(n_minimizations=state["n_min"], iterations=state["iters"], tol=proto.fire.tol,
+                max_mean_force=float(np.max([m for m, st in zip(log["mean_force"], log["status"])
+                                             if st == "converged"] or [0.0])))
+    final.info.update(phi_j=state["phi_j"], p0=float(p0), pressure=state["P"])
+    res = QuenchResult(
+        packing=final, packing_jammed=pj, phi_j=float(state["phi_j"]), phi0=float(final.phi), p0=float(p0),
+        pressure=float(state["P"]), pressure_jammed=float(state["P_j"]), energy_per_particle=float(epa),
+        z=cz["z"], z_nonrattler=cz["z_nonrattler"], n_rattlers=cz["n_rattlers"], z_jammed=cj["z"],
+        z_nonrattler_jammed=cj["z_nonrattler"], converged=True, message=state["message"],
+        n_minimizations=state["n_min"], iterations=state["iters"], wall_time=wall,
+        log={k: np.asarray(v) for k, v in log.items()}, params=params,
+        provenance=provenance(params=params, seed=packing.info.get("seed"), wall_time=wall, convergence=conv))
+    if store is not None:
+        rows = {k: v[state["rows_stored"]:] for k, v in res.log.items()}
+        store.append_log(run, _storable(rows))
+        store.set_run_attrs(run, provenance=res.provenance)
+        store.finish_run(run, res.summary(), snapshots={"start": packing, "jammed": pj, "p0": final})
+    return res
 
-    with LammpsSession(packing, k_v=proto.k_v, pair=proto.pair, log=log_path) as s:
 
-        def relax(phase, dphi):
-            nonlocal n_min, iters
-            halt = proto.e_jam if (proto.early_unjammed_stop and phase == "jam") else -1.0
-            r = relax_min(s, proto.fire, halt)
-            n_min += 1
-            iters += r.iterations
-            P = s.pressure()
-            jam = r.energy_per_particle > proto.e_jam
-            for k, v in (("phase", phase), ("phi", s.phi()), ("dphi", dphi), ("jammed", jam),
-                         ("energy_per_particle", r.energy_per_particle), ("pressure", P),
-                         ("iterations", r.iterations), ("mean_force", r.mean_force), ("status", r.status)):
-                log[k].append(v)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(phi=f"{s.phi():.6f}", dphi=f"{dphi:.1e}", P=f"{P:.2e}")
-            return jam, P
+def _run(held, p0, proto, state, aux, log, bar, log_path, checkpoint):
+    """The protocol (module docstring, steps 1-4) as a state machine over ``state`` (JSON-able)
+    and ``aux`` (packings): at most one minimisation per pass, so that a checkpoint after any of
+    them is a point it can go on from. ``held[0]``: the LAMMPS session. Returns the P0 packing
+    and its energy per particle."""
+    s = held[0]
+    tol_p = None if proto.p_rtol is None else proto.p_rtol * p0
+    every = proto.checkpoint_every
 
-        # --- 1-2: find phi_j
-        jam, P = relax("jam", 0.0)
-        dphi = proto.dphi0
-        steps = 0
-        while True:
+    def relax(phase, dphi):
+        halt = proto.e_jam if (proto.early_unjammed_stop and phase == "jam") else -1.0
+        r = relax_min(s, proto.fire, halt)
+        state["n_min"] += 1
+        state["iters"] += r.iterations
+        P = s.pressure()
+        jam = r.energy_per_particle > proto.e_jam
+        for k, v in (("phase", phase), ("phi", s.phi()), ("dphi", dphi), ("jammed", jam),
+                     ("energy_per_particle", r.energy_per_particle), ("pressure", P),
+                     ("iterations", r.iterations), ("mean_force", r.mean_force), ("status", r.status)):
+            log[k].append(v)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(phi=f"{s.phi():.6f}", dphi=f"{dphi:.1e}", P=f"{P:.2e}")
+        return bool(jam), float(P)
+
+    while True:
+        stage = state["stage"]
+        n_before = state["n_min"]
+        if stage == "start":  # --- 1-2: find phi_j
+            state["jam"], state["P"] = relax("jam", 0.0)
+            state.update(dphi=proto.dphi0, stage="jam")
+        elif stage == "jam":
+            jam, dphi = state["jam"], state["dphi"]
             if dphi < proto.dphi_min and jam:
-                break
-            steps += 1
-            if steps > proto.max_steps:
+                state.update(phi_j=s.phi(), P_j=s.pressure(), stage="compress")
+                aux["jammed"] = s.packing(stage="jammed")
+                continue
+            state["steps"] += 1
+            if state["steps"] > proto.max_steps:
                 raise NotConvergedError(f"quench did not find phi_j within max_steps={proto.max_steps} "
                                         f"(phi = {s.phi():.6f}, dphi = {dphi:.2e})")
             phi = s.phi()
@@ -177,72 +257,154 @@ def quench(packing: Packing, p0: float, protocol: Optional[QuenchProtocol] = Non
             if not (0 < target < 1):
                 raise ValueError(f"quench stepped to an impossible packing fraction {target}")
             s.set_phi(target)
-            new_jam, P = relax("jam", dphi)
+            new_jam, state["P"] = relax("jam", dphi)
             if new_jam != jam:
-                dphi /= 2.0
-            jam = new_jam
-        phi_j = s.phi()
-        pj = s.packing(stage="jammed")
-        P_j = s.pressure()
-
-        # --- 3: compress to P0
-        prev_state = None
-        while P < p0:
-            steps += 1
-            if steps > proto.max_steps:
+                state["dphi"] = dphi / 2.0
+            state["jam"] = new_jam
+        elif stage == "compress":  # --- 3: compress to P0
+            P = state["P"]
+            if not P < p0:
+                if tol_p is not None and abs(P - p0) > tol_p and "prev" in aux:
+                    # --- 4: refinement by bisection in phi (each trial from the state below P0)
+                    aux["lo"], aux["best"] = aux.pop("prev"), s.packing()
+                    state.update(stage="refine", lo_phi=state.pop("prev_phi"), lo_P=state.pop("prev_P"),
+                                 hi_phi=s.phi(), hi_P=P, best_err=abs(P - p0), best_P=P, refined=0)
+                else:
+                    state["stage"] = "end"
+                continue
+            state["steps"] += 1
+            if state["steps"] > proto.max_steps:
                 raise NotConvergedError(f"compression to P0={p0} exceeded max_steps={proto.max_steps} (P={P:.3e})")
-            prev_state = (s.packing(), s.phi(), P)
+            aux["prev"] = s.packing()
+            state.update(prev_phi=s.phi(), prev_P=P)
             if s.phi() + proto.dphi_p >= 0.999:
                 raise ValueError(f"p0 = {p0:g} is unreachable for this model: P = {P:.4g} at phi = {s.phi():.4f} "
                                  f"(k_v = {proto.k_v:g}; P grows ~ k_v (phi - phi_j)/3): choose a smaller p0")
             s.set_phi(s.phi() + proto.dphi_p)
-            _, P = relax("compress", proto.dphi_p)
-
-        # --- 4: refinement by bisection in phi (each trial from the state below P0)
-        message = "converged"
-        if proto.p_rtol is not None and abs(P - p0) > proto.p_rtol * p0 and prev_state is not None:
-            lo_pack, lo_phi, lo_P = prev_state
-            hi_phi, hi_P = s.phi(), P
-            best = (abs(P - p0), s.packing(), P)
-            for _ in range(proto.max_refine):
-                mid = 0.5 * (lo_phi + hi_phi)
-                s.load(lo_pack)
-                s.set_phi(mid)
-                _, Pm = relax("refine", mid - lo_phi)
-                if abs(Pm - p0) < best[0]:
-                    best = (abs(Pm - p0), s.packing(), Pm)
-                if abs(Pm - p0) <= proto.p_rtol * p0:
-                    break
-                if Pm < p0:
-                    lo_pack, lo_phi, lo_P = s.packing(), mid, Pm
-                else:
-                    hi_phi, hi_P = mid, Pm
-            if best[0] > proto.p_rtol * p0:
-                message = (f"refinement reached P = {best[2]:.4e}, outside p_rtol={proto.p_rtol} of P0={p0} "
-                           f"after {proto.max_refine} bisections (P jumps as contacts form); stored as reached")
-            s.load(best[1])
+            _, state["P"] = relax("compress", proto.dphi_p)
+        elif stage == "refine":
+            if state["refined"] >= proto.max_refine:
+                state["stage"] = "refine_end"
+                continue
+            lo_phi = state["lo_phi"]
+            mid = 0.5 * (lo_phi + state["hi_phi"])
+            s.load(aux["lo"])
+            s.set_phi(mid)
+            _, Pm = relax("refine", mid - lo_phi)
+            state["refined"] += 1
+            if abs(Pm - p0) < state["best_err"]:
+                aux["best"] = s.packing()
+                state.update(best_err=abs(Pm - p0), best_P=Pm)
+            if abs(Pm - p0) <= tol_p:
+                state["stage"] = "refine_end"
+            elif Pm < p0:
+                aux["lo"] = s.packing()
+                state.update(lo_phi=mid, lo_P=Pm)
+            else:
+                state.update(hi_phi=mid, hi_P=Pm)
+        elif stage == "refine_end":
+            if state["best_err"] > tol_p:
+                state["message"] = (f"refinement reached P = {state['best_P']:.4e}, outside p_rtol={proto.p_rtol} "
+                                    f"of P0={p0} after {proto.max_refine} bisections (P jumps as contacts form); "
+                                    "stored as reached")
+            s.load(aux["best"])
             s._evaluate()
-            P = s.pressure()
-        final = s.packing(stage="quenched", p0=float(p0))
-        epa = s.energy_per_particle()
-    if bar is not None:
-        bar.close()
-    cz = coordination(final)
-    cj = coordination(pj)
-    wall = time.perf_counter() - t0
-    params = dict(p0=float(p0), **{k: getattr(proto, k) for k in QuenchProtocol.__dataclass_fields__ if k != "fire"},
-                  fire=proto.fire.__dict__)
-    conv = dict(n_minimizations=n_min, iterations=iters, tol=proto.fire.tol,
-                max_mean_force=float(np.max([m for m, st in zip(log["mean_force"], log["status"])
-                                             if st == "converged"] or [0.0])))
-    final.info.update(phi_j=phi_j, p0=float(p0), pressure=P)
-    return QuenchResult(
-        packing=final, packing_jammed=pj, phi_j=float(phi_j), phi0=float(final.phi), p0=float(p0), pressure=float(P),
-        pressure_jammed=float(P_j), energy_per_particle=float(epa), z=cz["z"], z_nonrattler=cz["z_nonrattler"],
-        n_rattlers=cz["n_rattlers"], z_jammed=cj["z"], z_nonrattler_jammed=cj["z_nonrattler"], converged=True,
-        message=message, n_minimizations=n_min, iterations=iters, wall_time=wall,
-        log={k: np.asarray(v) for k, v in log.items()}, params=params,
-        provenance=provenance(params=params, seed=packing.info.get("seed"), wall_time=wall, convergence=conv))
+            state.update(P=s.pressure(), stage="end")
+        else:  # "end"
+            return s.packing(stage="quenched", p0=float(p0)), s.energy_per_particle()
+        if every is not None and state["n_min"] != n_before and state["n_min"] % every == 0:
+            # NOTE (exact resume): the quench itself goes on from a fresh LAMMPS instance opened
+            # from the checkpoint packing, as a resume does (granshear.shear.checkpoints)
+            ck = s.packing()
+            checkpoint(ck)
+            s.close()
+            s = held[0] = LammpsSession(ck, k_v=proto.k_v, pair=proto.pair, log=log_path, log_append=True)
+            s._evaluate()  # (a fresh instance has no virial tallied yet: P_j may be read next)
+
+
+def _begin(store, run, packing, params, resume, overwrite):
+    """The state a quench starts from: fresh, or an unfinished stored run's last checkpoint
+    (``aux`` then holds its packings, "checkpoint" among them; ``log`` its stored rows)."""
+    state = dict(stage="start", jam=False, dphi=0.0, steps=0, P=0.0, n_min=0, iters=0, wall=0.0,
+                 phi_j=None, P_j=None, message="converged", rows_stored=0)
+    log = {k: [] for k in LOG_KEYS}
+    if store is None:
+        return state, {}, log
+    if store.has_run(run) and not overwrite:
+        if not resume:
+            store.create_run(run, "quench", params)  # (FileExistsError naming the run and how to go on)
+        a = store.require_params(run, params, kind="quench")
+        if a.get("complete"):
+            raise ValueError(f"{store.path}: run '{run}' is a complete quench: nothing to resume (read it with "
+                             f"Store.run_attrs('{run}')['result'], or pass overwrite=True to make it again)")
+        labels = store.run_packings(run)
+        if "start" in labels:
+            s0 = store.read_run_packing(run, "start")
+            if not (s0.n == packing.n and s0.d == packing.d and np.array_equal(s0.positions, packing.positions)
+                    and np.array_equal(s0.diameters, packing.diameters) and np.array_equal(s0.box, packing.box)):
+                raise ValueError(f"{store.path}: run '{run}' was started from another packing than this one "
+                                 "(differ: ['start']); use another run name or overwrite=True")
+        if "checkpoint" in labels:
+            ck = store.read_run_packing(run, "checkpoint")
+            state = dict(ck.info[STATE_KEY])
+            aux = {"checkpoint": ck}
+            for name in state["aux"]:
+                aux[name] = store.read_run_packing(run, AUX_PACKINGS[name])
+            stored = store.read_log(run)
+            log = {k: [v.decode() if isinstance(v, bytes) else v for v in stored[k].tolist()] for k in LOG_KEYS}
+            if len(log["phase"]) != state["n_min"]:
+                raise RuntimeError(f"{store.path}: run '{run}': its log holds {len(log['phase'])} minimisations, "
+                                   f"its checkpoint {state['n_min']}: the store is inconsistent; make the quench "
+                                   "again with overwrite=True")
+            state.pop("aux")
+            state["rows_stored"] = state["n_min"]
+            store.resume_run(run)
+            return state, aux, log
+    # (fresh, replacing a stored run with overwrite=True, or an unfinished one without a checkpoint:
+    # made again from its start)
+    store.create_run(run, "quench", params, overwrite=True)
+    store.append_log(run, {}, snapshots={"start": packing})
+    return state, {}, log
+
+
+def _checkpoint(store, run, ck, aux, log, t0, state):
+    """Store a checkpoint: the rows since the last one, the packing ``ck`` with the protocol's
+    state and the packings it needs again, in one transaction (``store`` None: nothing)."""
+    if store is None:
+        return
+    st = dict(state, aux=sorted(aux), wall=state["wall"] + time.perf_counter() - t0)
+    st.pop("rows_stored")
+    p = ck.copy()
+    p.info = dict(ck.info, **{STATE_KEY: st})
+    rows = {k: v[state["rows_stored"]:] for k, v in log.items()}
+    store.append_log(run, _storable({k: np.asarray(v) for k, v in rows.items()}),
+                     snapshots={"checkpoint": p, **{AUX_PACKINGS[k]: v for k, v in aux.items()}})
+    state["rows_stored"] = len(log["phase"])
+
+
+def _session_packing(ck: Packing) -> Packing:
+    """The packing a session opens from: a checkpoint without its state (so that the packings a
+    quench yields do not depend on where it was checkpointed)."""
+    p = ck.copy()
+    p.info = {k: v for k, v in ck.info.items() if k != STATE_KEY}
+    return p
+
+
+#: width of the log's text columns in a store (phase, status): appended rows must fit the column
+TEXT_WIDTH = 32
+
+
+def _storable(rows: dict) -> dict:
+    """Rows as stored: text as fixed-width bytes of `TEXT_WIDTH` (a checkpointed log grows by parts)."""
+    out = {}
+    for k, v in rows.items():
+        v = np.asarray(v)
+        if v.dtype.kind == "U":
+            if v.size and max(len(x) for x in v.tolist()) > TEXT_WIDTH:
+                raise ValueError(f"log column {k!r}: a value longer than {TEXT_WIDTH} characters")
+            v = v.astype(f"S{TEXT_WIDTH}")
+        out[k] = v
+    return out
 
 
 def store_quench(store, name: str, start: Packing, res: QuenchResult, overwrite: bool = False):

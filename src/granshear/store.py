@@ -279,6 +279,10 @@ class Store(StoreFile):
                     ds = lg[col]
                     if ds.shape[0] != n_old:
                         raise ValueError(f"log column '{col}' has {ds.shape[0]} rows, expected {n_old}")
+                    if ds.dtype.kind == "S" and v.dtype.kind in "SU" and v.size and \
+                            max(len(x) for x in v.tolist()) > ds.dtype.itemsize:
+                        raise ValueError(f"log column '{col}' holds text of at most {ds.dtype.itemsize} bytes: "
+                                         f"appending {max(v.tolist(), key=len)!r} would truncate it")
                     ds.resize(n_old + k, axis=0)
                     ds[n_old:] = v
             if rows:
