@@ -33,6 +33,9 @@ def test_tasks_need_unique_keys(tmp_path):
 
 def _fails_on_s1(task, path):
     if task["key"] == "s1":
+        from granshear.store import Store
+
+        Store(path).create_run("sample", "sample", {}, overwrite=True)  # (its lock is held from here, as a sample's is)
         raise ValueError("s1 does not converge")
     return quench_task(task, path)
 
@@ -41,13 +44,17 @@ def _fails_on_s1(task, path):
 def test_a_failing_sample_does_not_cancel_the_others(tmp_path, serial):
     """One sample raising (as a NotConvergedError would) lets the others run to the end and be
     stored; then its own exception is raised, with a note naming it, and a re-run skips the
-    finished samples and fails the same way."""
+    finished samples and fails the same way. The failed sample's lock is given up although the
+    process that ran it lives on (here: this one, serial), so it is neither reported as under way
+    nor locked against the run that resumes it."""
     from granshear.ensemble import sample_is_complete
+    from granshear.storelock import writer
 
     with pytest.raises(ValueError, match="s1 does not converge") as info:
         run_ensemble(_fails_on_s1, TASKS, tmp_path, serial=serial, n_workers=2, progress=False)
     assert any("1 of the 3 samples run failed (s1: ValueError" in n for n in info.value.__notes__)
     assert [sample_is_complete(tmp_path / f"s{s}.h5", "sample") for s in range(3)] == [True, False, True]
+    assert writer(tmp_path / "s1.h5") == {}
     with pytest.raises(ValueError, match="s1 does not converge") as again:
         run_ensemble(_fails_on_s1, TASKS, tmp_path, serial=True, progress=False)
     assert any("1 of the 1 samples run failed" in n for n in again.value.__notes__)

@@ -99,7 +99,16 @@ def _run_one(fn, task, out_dir, run_name="sample"):
 
     path = Path(out_dir) / f"{task['key']}.h5"
     t0 = time.perf_counter()
-    summary = fn(task, path)
+    try:
+        summary = fn(task, path)
+    except BaseException:
+        # NOTE: a failed sample's runs stay unfinished (the next run resumes them), but the worker
+        # lives on: give its lock up, so that the store is not reported as under way, nor locked
+        # against the process that resumes it, for as long as that worker lives
+        from . import storelock
+
+        storelock.release(path)
+        raise
     summary = dict(summary)
     st = Store(path)
     if run_name and st.has_run(run_name):  # what was asked for, compared when the sample is reused
