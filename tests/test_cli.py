@@ -46,6 +46,11 @@ def test_quench_info_export_roundtrip(tmp_path, capsys):
     assert p.phi == pytest.approx(res["phi0"], rel=1e-7)  # extended XYZ keeps 8 decimals (ASE)
     with pytest.raises(SystemExit, match="exists"):
         main(["export", f"{out}:s0/p0", str(xyz)])
+    # checkpointed (--checkpoint-every): recorded in the run; --resume of a complete run is refused by name
+    assert main(args[:-3] + ["--name", "s1", "--checkpoint-every", "7", "--quiet"]) == 0
+    assert st.run_attrs("s1")["params"]["checkpoint_every"] == 7 and "checkpoint" in st.run_packings("s1")
+    assert main(args[:-3] + ["--name", "s1", "--checkpoint-every", "7", "--quiet", "--resume"]) == 2
+    assert "run 's1' is a complete quench: nothing to resume" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv,match", [

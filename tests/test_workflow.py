@@ -495,3 +495,56 @@ def test_cost_estimate_in_the_units_a_run_is_planned_with():
     assert "1.2e+05 core-hours" in big and "~2400 days wall on 2 worker(s)" in big
     assert "~50 days on 100 workers" in big and "~8.3 h" not in big and "~8 days on 1000 workers" in big
     assert "workers;" not in format_cost(10 * 3600, 64, 2)  # (no cluster figures for a day-long run)
+
+
+_KILL_QUENCH = r"""
+import os, signal, sys
+import granshear.quench as gq
+from granshear.pipeline import sample_task
+orig, count = gq.relax_min, [0]
+def relax_min(*a, **kw):
+    r = orig(*a, **kw)
+    count[0] += 1
+    if count[0] == int(sys.argv[2]):
+        os.kill(os.getpid(), signal.SIGKILL)
+    return r
+gq.relax_min = relax_min
+sample_task(dict(key="k", n=24, d=3, phi_g=None, phi_start=0.62, max_strain=0.004, step=2e-3, dphi0=1e-3,
+                 dphi_min=1e-5, quench_checkpoint_every=4), sys.argv[1])
+"""
+
+
+def test_sample_quench_checkpoints_resume_the_same_quench(tmp_path):
+    """Task key quench_checkpoint_every: recorded only when set (a task without it stores the
+    quench as before, without checkpoints); a sample killed mid-quench shows as waiting with its
+    checkpointed minimisations in `granshear status`, and the same task resumes it from its last
+    checkpoint to the uninterrupted sample, bit for bit; a bad value is refused by name."""
+    from granshear.runstatus import sample_status
+
+    task = dict(key="k", n=24, d=3, phi_g=None, phi_start=0.62, max_strain=0.004, step=2e-3, dphi0=1e-3,
+                dphi_min=1e-5)
+    sample_task(task, tmp_path / "plain.h5")
+    plain = Store(tmp_path / "plain.h5", create=False)
+    assert "quench_checkpoint_every" not in plain.run_attrs("sample")["params"]
+    assert "checkpoint_every" not in plain.run_attrs("quench")["params"]
+    assert "checkpoint" not in plain.run_packings("quench")
+    ref = sample_task(dict(task, quench_checkpoint_every=4), tmp_path / "ref.h5")
+    sr = Store(tmp_path / "ref.h5", create=False)
+    n_min = sr.run_attrs("quench")["result"]["n_minimizations"]
+    assert n_min > 12 and sr.run_attrs("quench")["params"]["checkpoint_every"] == 4
+    r = subprocess.run([sys.executable, "-c", _KILL_QUENCH, str(tmp_path / "k.h5"), str(n_min - 2)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
+    row = sample_status(tmp_path / "k.h5")
+    assert row["stage"] == "queued" and row["writer_alive"] is False
+    assert row["quench_minimizations_stored"] == 4 * ((n_min - 2) // 4)
+    got = sample_task(dict(task, quench_checkpoint_every=4), tmp_path / "k.h5")
+    sk = Store(tmp_path / "k.h5", create=False)
+    assert got["phi_j"] == ref["phi_j"] and got["pressure"] == ref["pressure"]
+    np.testing.assert_array_equal(sk.read_run_packing("quench", "p0").positions,
+                                  sr.read_run_packing("quench", "p0").positions)
+    np.testing.assert_array_equal(sk.read_log("shear")["stress"], sr.read_log("shear")["stress"])
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="quench_checkpoint_every .* must be None"):
+            sample_task(dict(task, quench_checkpoint_every=bad), tmp_path / f"bad{bad}.h5")
+        assert not (tmp_path / f"bad{bad}.h5").exists()

@@ -77,7 +77,7 @@ PRESETS = {
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
                   sweeps=100000, max_strain=0.5, step=1e-4, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                  aqs_maxiter=1_000_000, checkpoint_every=5),
+                  aqs_maxiter=1_000_000, checkpoint_every=5, quench_checkpoint_every=50),
 }
 
 
@@ -157,6 +157,10 @@ def tasks_for(p: dict) -> list:
     # sample loses. The paper preset's N = 8000 steps take minutes, so it checkpoints every 5
     if p.get("checkpoint_every"):
         budget["checkpoint_every"] = int(p["checkpoint_every"])
+    # quench_checkpoint_every: quench minimisations between checkpoints (the same way: only where
+    # named). The paper preset's quench is most of a day at N = 8000 (~20 s per minimisation)
+    if p.get("quench_checkpoint_every"):
+        budget["quench_checkpoint_every"] = int(p["quench_checkpoint_every"])
     tasks = []
     # order: seed outermost (a run stopped early has the same number of samples in every group),
     # and within one seed the cheapest samples first by the cost model (P0 = 10 before P0 = 1e-2)

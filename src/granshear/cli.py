@@ -39,16 +39,16 @@ def cmd_quench(args):
 
     out = Path(args.out)
     store = Store(out)  # fails early (clear message) if unwritable / not a granshear store
-    refuse_existing_run(store, args.name, "quench", args.overwrite)
+    if not (args.resume and store.has_run(args.name)):
+        refuse_existing_run(store, args.name, "quench", args.overwrite, resume_hint=", --resume to go on with it")
     if not (isinstance(args.kv, float) and np.isfinite(args.kv) and args.kv > 0):
         raise ValueError(f"--kv (contact stiffness k_v) must be a finite number > 0, got {args.kv!r}")
     p = _packing_from_args(args)
+    ck = {} if args.checkpoint_every is None else dict(checkpoint_every=args.checkpoint_every)
     res = quench(p, args.p0, progress=not args.quiet, tol=args.tol, dphi0=args.dphi0, dphi_min=args.dphi_min,
                  dphi_p=args.dphi_p, e_jam=args.e_jam, k_v=args.kv, pair=args.pair,
-                 p_rtol=None if args.p_rtol <= 0 else args.p_rtol)
-    from .quench import store_quench
-
-    store_quench(store, args.name, p, res, overwrite=args.overwrite)
+                 p_rtol=None if args.p_rtol <= 0 else args.p_rtol, store=store, run=args.name,
+                 resume=args.resume, overwrite=args.overwrite, **ck)
     print(json.dumps({k: (v if not isinstance(v, float) else float(f"{v:.10g}")) for k, v in res.summary().items()},
                      indent=1))
     print(f"stored in {out} as runs/{args.name}")
@@ -128,6 +128,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default="runs/quench.h5", help="HDF5 store (created if missing, never truncated)")
     q.add_argument("--name", default="quench", help="run name inside the store")
     q.add_argument("--overwrite", action="store_true", help="replace an existing run of that name")
+    q.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
+                   help="a checkpoint every K minimisations (exact resume with --resume; part of the quench's "
+                        "identity; default: none)")
+    q.add_argument("--resume", action="store_true",
+                   help="go on with an unfinished run of that name from its last checkpoint (same parameters)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_quench)
 

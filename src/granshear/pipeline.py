@@ -23,6 +23,7 @@ SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
     max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None, aqs_maxiter=None, checkpoint_every=None,
+    quench_checkpoint_every=None,
 )
 # NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
 # `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
@@ -45,7 +46,12 @@ SAMPLE_DEFAULTS = dict(
 # the shear run's identity (the LAMMPS restarts fall there), so recorded only when set, like the
 # others. A checkpoint costs ~0.08 s (docs/reliability.md); a killed sample loses the steps since
 # its last one, so runs whose steps take minutes (N = 8000) want a few steps, not 50.
-OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter", "checkpoint_every")
+# quench_checkpoint_every (None = no checkpoints: a killed quench starts again from its start) is
+# the quench's checkpoint interval in minimisations (`granshear.quench.quench`): part of the
+# quench's identity in the same way. At N = 8000 a quench is most of a day; every 50
+# minimisations (~20 s each there) bounds what a kill loses to ~15 min.
+OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter", "checkpoint_every",
+                 "quench_checkpoint_every")
 #: task keys that bound the effort only, never the result: not compared with a stored sample
 BUDGET_KEYS = ("aqs_maxiter",)
 #: the stationarity check of a min_tau preparation: Z of the last two chunks within this many
@@ -208,7 +214,7 @@ def sample_task(task: dict, path) -> dict:
     """Run (or resume) one sample described by ``task`` (keys of `SAMPLE_DEFAULTS`, plus
     ``key``) into the store at ``path``; returns the summary dict."""
     from .packing import random_packing
-    from .quench import quench, store_quench
+    from .quench import quench
     from .shear import aqs
     from .store import Store
 
@@ -219,7 +225,9 @@ def sample_task(task: dict, path) -> dict:
     t.update({k: v for k, v in task.items() if k != "key"})
     for key, what in (("aqs_maxiter", "aqs_maxiter must be None (FireParams' default)"),
                       ("checkpoint_every", "checkpoint_every (AQS steps between checkpoints) must be None (the "
-                                           "default, 50)")):
+                                           "default, 50)"),
+                      ("quench_checkpoint_every", "quench_checkpoint_every (quench minimisations between "
+                                                  "checkpoints) must be None (none)")):
         v = t[key]
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
             raise ValueError(f"{what} or an integer >= 1, got {v!r}")
@@ -267,9 +275,11 @@ def sample_task(task: dict, path) -> dict:
         q = st.run_attrs("quench")["result"]
         p0_pack = st.read_run_packing("quench", "p0")
     else:
+        # (stored by quench itself; an unfinished one resumes from its last checkpoint, or starts
+        # again when it has none)
+        ck = {} if t["quench_checkpoint_every"] is None else dict(checkpoint_every=int(t["quench_checkpoint_every"]))
         res = quench(start, t["p0"], k_v=t["k_v"], tol=t["tol"], dphi0=t["dphi0"], dphi_min=t["dphi_min"],
-                     dphi_p=t["dphi_p"])
-        store_quench(st, "quench", start, res, overwrite=st.has_run("quench"))  # (an unfinished one)
+                     dphi_p=t["dphi_p"], store=st, run="quench", resume=True, **ck)
         q, p0_pack = res.summary(), res.packing
     summary.update(phi_j=q["phi_j"], phi0=q["phi0"], pressure=q["pressure"], z_nonrattler=q["z_nonrattler"])
 

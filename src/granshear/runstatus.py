@@ -26,9 +26,11 @@ RECENT_STEPS = 20
 
 def sample_status(path, recent: int = RECENT_STEPS) -> dict:
     """The state of one sample store: ``stage`` ("finished", "shear", "quench" (stored),
-    "quenching" (swap MC done and a live process writes the store: a quench is stored when it
-    ends), "queued" (swap MC done, no live writer), "quench/queued" (its writer ran on another
-    host), "swap MC" or "created"), ``writer_alive`` (`granshear.storelock.writer`: True, False
+    "quenching" (swap MC done or a quench unfinished, and a live process writes the store),
+    "queued" (the same with no live writer: waiting for a worker, or a checkpointed quench
+    stopped, which resumes when the run is started again; ``quench_minimizations_stored``:
+    its checkpointed minimisations), "quench/queued" (its writer ran on another host), "swap MC"
+    or "created"), ``writer_alive`` (`granshear.storelock.writer`: True, False
     when no live process writes the store — a finished one, one waiting for a worker, or one whose
     worker was killed, which resumes from its last checkpoint when the run is started again —
     or None when its writer ran on another host), ``writer_pid`` and ``writer_since`` (when that
@@ -62,7 +64,11 @@ def sample_status(path, recent: int = RECENT_STEPS) -> dict:
             # sample's turn: quenching now if a live process writes the store, else waiting)
             d["stage"] = {True: "quenching", False: "queued", None: "quench/queued"}[alive]
     if "quench" in runs:
-        d["stage"] = "quench"
+        if st.run_attrs("quench").get("complete"):
+            d["stage"] = "quench"
+        else:  # (a quench stored as it goes: checkpointed, or begun by quench(store=...))
+            d["stage"] = {True: "quenching", False: "queued", None: "quench/queued"}[alive]
+            d["quench_minimizations_stored"] = len(st.read_log("quench").get("phase", []))
     if "shear" in runs:
         lg = st.read_log("shear")
         e = np.asarray(lg.get("strain", []), float)
@@ -258,6 +264,8 @@ def format_status(s: dict, workers: int = 2) -> str:
         if r["stage"] == "quenching" and r.get("writer_since"):
             # (the lock record's time: when the worker took the sample up, i.e. about when its quench began)
             flag += f" (taken up {str(r['writer_since'])[11:16]})"
+        if r.get("quench_minimizations_stored"):
+            flag += f" ({r['quench_minimizations_stored']} quench minimisations checkpointed)"
         lines.append(f"{r['store']:32s} {r['stage']:13s} {strain:>13s} {f(r.get('aqs_hours'), '6.2f')} "
                      f"{f(r.get('recent_seconds_per_step'), '7.1f')} {f(r.get('remaining_hours'), '7.2f')} "
                      f"{_ago(r) if r['stage'] != 'finished' else '':>8s}{flag}")

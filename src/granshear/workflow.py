@@ -103,7 +103,7 @@ RULES = dict(
     c=_FRAC, p0=_POS, max_strain=_POS, step=_POS, strain_max=_POS, anneal_step=_POS, snap_every=_POS,
     eps_min=_POS, tol=_POS, dphi0=_POS, dphi_min=_POS, dphi_p=_POS, e_jam=_POS, dec_steps=_POS, swap_window=_POS,
     poisson=_POS, eps_r=_POS, strains=_num(0, lo_open=False), max_step=_num(0, lo_open=False),
-    min_tau=_num(0, lo_open=False), aqs_maxiter=_COUNT, checkpoint_every=_COUNT,
+    min_tau=_num(0, lo_open=False), aqs_maxiter=_COUNT, checkpoint_every=_COUNT, quench_checkpoint_every=_COUNT,
     aqs_minimizer=(lambda v: v is None or v in _minimizer_names(), "None or a name of granshear.minimizers.MINIMIZERS"),
 )
 
