@@ -147,3 +147,76 @@ def test_bin_diameters_keeps_mean_and_makes_m_species():
     assert np.unique(b.diameters).size == 10
     assert b.diameters.mean() == pytest.approx(p.diameters.mean(), rel=1e-12)
     assert abs(b.phi - p.phi) / p.phi < 0.02
+
+
+def _sheared(d, seed=3):
+    p = random_packing(200, d, 0.6, seed=seed)
+    tilt = np.array([0.23 * p.box[1], 0.0, 0.0]) if d == 2 else np.array([0.23 * p.box[1], 0.11, -0.07])
+    pos = p.positions.copy()
+    pos[::7] += 0.9 * p.box[0]   # (some outside the cell)
+    pos[::11] -= 1.3 * p.box[1]
+    return Packing(positions=pos, diameters=p.diameters, box=p.box, tilt=tilt, d=d)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_wrapping_is_exact_and_elementwise(d):
+    """`Packing.wrapped` shifts by whole cell vectors only: positions already inside the cell are
+    kept bit for bit (np.linalg.solve / `@` round trips changed ~10-40 % of them in the last bit),
+    every position ends inside, and each shift is an integer combination of the cell vectors;
+    `to_fractional` agrees with a linear solve to round-off; a non-triangular cell is refused."""
+    from granshear.packing import to_cartesian, to_fractional
+
+    p = _sheared(d)
+    s = p.fractional()
+    np.testing.assert_allclose(s, np.linalg.solve(p.cell.T, p.positions.T).T, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(to_cartesian(s, p.cell), p.positions, rtol=0, atol=1e-12)
+    inside = np.all((s >= 0) & (s < 1), axis=1)
+    assert 0 < inside.sum() < p.n
+    w = p.wrapped()
+    assert np.array_equal(w.positions[inside], p.positions[inside])
+    sw = w.fractional()
+    assert np.all(sw >= -1e-12) and np.all(sw < 1 + 1e-12)
+    shift = to_fractional(p.positions - w.positions, p.cell)
+    np.testing.assert_allclose(shift, np.round(shift), rtol=0, atol=1e-9)
+    dr = p.minimum_image(p.positions[:50] - p.positions[50:100])
+    sd = to_fractional(dr, p.cell)
+    assert np.all(np.abs(sd) <= 0.5 + 1e-12)
+    bad = np.eye(d)
+    bad[0, 1] = 0.1
+    with pytest.raises(ValueError, match="lower-triangular"):
+        to_fractional(p.positions, bad)
+
+
+_KERNEL_CHILD = r"""
+import sys, numpy as np
+from granshear.packing import Packing
+from granshear.contacts import coordination
+z = np.load(sys.argv[1])
+p = Packing(positions=z["positions"], diameters=z["diameters"], box=z["box"], tilt=z["tilt"], d=3)
+np.save(sys.argv[2], np.concatenate([p.wrapped().positions.ravel(), [coordination(p)["z"]]]))
+"""
+
+
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"), reason="OpenBLAS x86 kernels")
+def test_wrapping_and_contacts_are_the_same_under_every_blas_kernel(tmp_path):
+    """The LAMMPS input of a reopened or resumed run (`wrapped`) and the contact numbers do not
+    depend on the BLAS kernel the CPU picks: the machine's own and OpenBLAS' pre-FMA Prescott
+    kernel give the same bits (before, 96 of 1000 wrapped positions of a sheared packing differed
+    between kernels with and without FMA)."""
+    import os
+    import subprocess
+    import sys
+
+    p = _sheared(3)
+    np.savez(tmp_path / "p.npz", positions=p.positions, diameters=p.diameters, box=p.box, tilt=p.tilt)
+    out = {}
+    for core in ("", "Prescott"):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        if core:
+            env["OPENBLAS_CORETYPE"] = core
+        f = tmp_path / f"w{core}.npy"
+        r = subprocess.run([sys.executable, "-c", _KERNEL_CHILD, str(tmp_path / "p.npz"), str(f)], env=env,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out[core] = np.load(f)
+    assert np.array_equal(out[""], out["Prescott"])

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .packing import Packing
+from .packing import Packing, to_cartesian
 
 __all__ = ["Contacts", "find_contacts", "rattlers", "coordination", "virial_stress"]
 
@@ -65,7 +65,7 @@ def find_contacts(packing: Packing, cutoff_factor: float = 1.0) -> Contacts:
         raise ValueError(f"box too small for contact search: cutoff {rc:.3g} >= cell thickness {thick.min():.3g}; "
                          "use a larger N")
     shifts = _images(p)
-    imgs = np.concatenate([p.positions + s @ cell for s in shifts])
+    imgs = np.concatenate([p.positions + to_cartesian(s.astype(float), cell) for s in shifts])
     idx = np.tile(np.arange(p.n), len(shifts))
     tree = cKDTree(imgs)
     base = cKDTree(p.positions)

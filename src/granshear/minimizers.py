@@ -17,6 +17,7 @@ from typing import Optional
 import numpy as np
 
 from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
+from .packing import to_cartesian, to_fractional
 
 __all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "resolve_minimizer", "stored_minimizer", "relax",
            "BUDGET_FIELDS", "same_but_budget"]
@@ -234,7 +235,7 @@ def _cell(session: LammpsSession) -> np.ndarray:
 
 
 def _frac(x, cell):
-    return np.linalg.solve(cell.T, x.T).T
+    return to_fractional(x, cell)  # (elementwise: the same bits on every machine, granshear.packing)
 
 
 def _predictor_bonds(session: LammpsSession, x, cell):
@@ -248,7 +249,7 @@ def _predictor_bonds(session: LammpsSession, x, cell):
         return None
     idx = np.unique(last["pairs"]) if len(last["pairs"]) else np.arange(x.shape[0])
     ds = _frac(x[idx], cell) - last["frac"][idx]
-    dx = (ds - np.round(ds)) @ cell
+    dx = to_cartesian(ds - np.round(ds), cell)
     dx -= dx.mean(0)   # NOTE: measured, FIRE's minimum sits ~2e-6 off Newton's by a uniform translation
     return last["pairs"] if float(np.max(np.abs(dx))) < 1e-6 else None
 
@@ -262,7 +263,7 @@ def _recentred(x, x0, cell):
     positions may be wrapped differently) is zero: FIRE conserves the centre of mass."""
     dx = x - x0
     s = _frac(dx, cell)
-    dx = (s - np.round(s)) @ cell
+    dx = to_cartesian(s - np.round(s), cell)
     return x - dx.mean(0)
 
 

@@ -28,6 +28,7 @@ import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
 from .contacts import Contacts, rattlers
+from .packing import to_cartesian, to_fractional
 
 __all__ = ["ContactModel", "BondModel", "network", "NewtonOutcome", "newton_minimize", "factor_pd"]
 
@@ -76,15 +77,14 @@ class ContactModel:
 
     def _build(self, x):
         d, cell = self.d, self.cell
-        s = np.linalg.solve(cell.T, x.T).T
-        w = (s - np.floor(s)) @ cell
+        w = x - to_cartesian(np.floor(to_fractional(x, cell)), cell)  # (wrapped, as Packing.wrapped)
         rc = float(self.dia.max()) + self.skin
         thick = 1.0 / np.linalg.norm(np.linalg.inv(cell), axis=0)
         if np.any(2 * rc >= thick):
             raise ValueError(f"box too small for the Newton contact model: 2 x cutoff {2 * rc:.3g} >= cell "
                              f"thickness {thick.min():.3g}")
         shifts = np.array(np.meshgrid(*([[-1, 0, 1]] * d), indexing="ij")).reshape(d, -1).T
-        imgs = np.concatenate([w + sh @ cell for sh in shifts])
+        imgs = np.concatenate([w + to_cartesian(sh.astype(float), cell) for sh in shifts])
         idx = np.tile(np.arange(self.n), len(shifts))
         sm = cKDTree(w).sparse_distance_matrix(cKDTree(imgs), rc, output_type="coo_matrix")
         i, jimg = sm.row, sm.col
@@ -156,14 +156,12 @@ class BondModel(ContactModel):
         super().__init__(diameters, cell, k_v=k_v)
         self.i, self.j = np.asarray(pairs[:, 0], int), np.asarray(pairs[:, 1], int)
         self.dij = 0.5 * (self.dia[self.i] + self.dia[self.j])
-        self._inv = np.linalg.inv(self.cell)
 
     def evaluate(self, x):
         x = np.asarray(x, float)
         self.evaluations += 1
         r = x[self.i] - x[self.j]
-        s = r @ self._inv
-        r = r - np.round(s) @ self.cell
+        r = r - to_cartesian(np.round(to_fractional(r, self.cell)), self.cell)
         dist = np.sqrt(np.einsum("ca,ca->c", r, r))
         h = 1.0 - dist / self.dij
         U = 0.5 * self.k_v * float(np.sum(h * h))

@@ -29,7 +29,56 @@ __all__ = [
     "overlaps",
     "bin_diameters",
     "require_no_overlaps",
+    "to_fractional",
+    "to_cartesian",
 ]
+
+
+# NOTE (the same numbers on every machine): positions <-> fractional coordinates are written out
+# elementwise for the lower-triangular cell, not as np.linalg.solve / `@`: those go to LAPACK /
+# BLAS, whose kernels are chosen by the CPU at run time (OpenBLAS DYNAMIC_ARCH: with or without
+# FMA), so a packing wrapped on one machine differed in the last bit from the same packing
+# wrapped on another (measured: 96 of 1000 particles of a sheared central-run packing between
+# OpenBLAS' Haswell and Sandybridge kernels), and a LAMMPS instance reopened from it at a
+# checkpoint started from other bits. Elementwise IEEE arithmetic is the same everywhere.
+def _triangular(cell: np.ndarray) -> np.ndarray:
+    cell = np.asarray(cell, dtype=float)
+    d = cell.shape[0]
+    if cell.shape != (d, d) or d not in (2, 3) or np.any(cell[np.triu_indices(d, 1)] != 0.0):
+        raise ValueError(f"cell must be a lower-triangular (d, d) matrix of cell vectors (rows; LAMMPS' triclinic "
+                         f"convention), d = 2 or 3, got {cell.tolist()}")
+    return cell
+
+
+def to_fractional(x, cell) -> np.ndarray:
+    """Fractional coordinates s of the rows of ``x`` (x = s @ cell), by back-substitution in the
+    lower-triangular ``cell``: s_z = z/L_z, s_y = (y - s_z yz)/L_y, s_x = (x - s_y xy - s_z xz)/L_x."""
+    c = _triangular(cell)
+    x = np.asarray(x, dtype=float)
+    s = np.empty_like(x)
+    if c.shape[0] == 2:
+        s[..., 1] = x[..., 1] / c[1, 1]
+        s[..., 0] = (x[..., 0] - s[..., 1] * c[1, 0]) / c[0, 0]
+    else:
+        s[..., 2] = x[..., 2] / c[2, 2]
+        s[..., 1] = (x[..., 1] - s[..., 2] * c[2, 1]) / c[1, 1]
+        s[..., 0] = (x[..., 0] - s[..., 1] * c[1, 0] - s[..., 2] * c[2, 0]) / c[0, 0]
+    return s
+
+
+def to_cartesian(s, cell) -> np.ndarray:
+    """Positions x = s @ ``cell`` of fractional coordinates (rows of ``s``), elementwise."""
+    c = _triangular(cell)
+    s = np.asarray(s, dtype=float)
+    x = np.empty_like(s)
+    if c.shape[0] == 2:
+        x[..., 0] = s[..., 0] * c[0, 0] + s[..., 1] * c[1, 0]
+        x[..., 1] = s[..., 1] * c[1, 1]
+    else:
+        x[..., 0] = s[..., 0] * c[0, 0] + s[..., 1] * c[1, 0] + s[..., 2] * c[2, 0]
+        x[..., 1] = s[..., 1] * c[1, 1] + s[..., 2] * c[2, 1]
+        x[..., 2] = s[..., 2] * c[2, 2]
+    return x
 
 
 def sphere_volume(diameters, d: int):
@@ -138,21 +187,20 @@ class Packing:
         return np.array([[Lx, 0.0, 0.0], [xy, Ly, 0.0], [xz, yz, self.box[2]]])
 
     def fractional(self) -> np.ndarray:
-        """Fractional (lamda) coordinates s with positions = s @ cell."""
-        return np.linalg.solve(self.cell.T, self.positions.T).T
+        """Fractional (lamda) coordinates s with positions = s @ cell (`to_fractional`)."""
+        return to_fractional(self.positions, self.cell)
 
     def wrapped(self) -> "Packing":
-        """A copy with all positions mapped into the primary cell."""
-        s = self.fractional()
-        s -= np.floor(s)
-        return self.copy(positions=s @ self.cell)
+        """A copy with all positions mapped into the primary cell: shifted by whole cell vectors,
+        so that a position already inside is kept bit for bit (the same on every machine)."""
+        n = np.floor(self.fractional())
+        return self.copy(positions=self.positions - to_cartesian(n, self.cell))
 
     def minimum_image(self, dr: np.ndarray) -> np.ndarray:
-        """Minimum-image separation vectors (rows of ``dr``) in the tilted box."""
-        cell = self.cell
-        s = np.linalg.solve(cell.T, np.atleast_2d(dr).T).T
-        s -= np.round(s)
-        return s @ cell
+        """Minimum-image separation vectors (rows of ``dr``) in the tilted box: ``dr`` less the
+        nearest whole cell vectors."""
+        dr = np.atleast_2d(np.asarray(dr, dtype=float))
+        return dr - to_cartesian(np.round(to_fractional(dr, self.cell)), self.cell)
 
     def copy(self, **changes) -> "Packing":
         """A deep copy, with fields optionally replaced."""
