@@ -548,3 +548,57 @@ def test_sample_quench_checkpoints_resume_the_same_quench(tmp_path):
         with pytest.raises(ValueError, match="quench_checkpoint_every .* must be None"):
             sample_task(dict(task, quench_checkpoint_every=bad), tmp_path / f"bad{bad}.h5")
         assert not (tmp_path / f"bad{bad}.h5").exists()
+
+
+_KILL_SHEAR = r"""
+import os, signal, sys
+import granshear.shear.runner as runner
+from granshear.pipeline import sample_task
+orig = runner.shear_step
+def shear_step(session, a, b, params, index, *args, **kw):
+    st = orig(session, a, b, params, index, *args, **kw)
+    if index == 4:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return st
+runner.shear_step = shear_step
+import granshear.shear.checkpoints as ck   # rows stored after every step (beyond the checkpoint too)
+init = ck.RowSink.__init__
+ck.RowSink.__init__ = lambda self, store, run, seconds, *a, **kw: init(self, store, run, 1e-9, *a, **kw)
+sample_task(dict(key="k", n=24, d=3, phi_g=None, phi_start=0.62, max_strain=0.012, step=2e-3, dphi0=1e-3,
+                 dphi_min=1e-5, checkpoint_every=2), sys.argv[1])
+"""
+
+
+def test_refused_resume_of_a_sample_then_discard_and_start_again(tmp_path, capsys):
+    """A sample whose stored shear rows disagree with their recomputation (here: tampered with
+    after a kill) is refused with ResumeMismatchError and a note naming the way on; `granshear
+    discard STORE shear` removes that run only (swap MC / quench kept; a complete run is refused
+    without --complete) and the same task then shears the sample again to the uninterrupted curve."""
+    import h5py
+
+    from granshear.cli import main as cli
+    from granshear.shear.checkpoints import ResumeMismatchError
+
+    task = dict(key="k", n=24, d=3, phi_g=None, phi_start=0.62, max_strain=0.012, step=2e-3, dphi0=1e-3,
+                dphi_min=1e-5, checkpoint_every=2)
+    sample_task(task, tmp_path / "ref.h5")
+    path = tmp_path / "k.h5"
+    r = subprocess.run([sys.executable, "-c", _KILL_SHEAR, str(path)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
+    st = Store(path, create=False)
+    n = len(st.read_log("shear")["stress"])
+    assert n >= 4 and st.read_run_packing("shear", "checkpoint").info["checkpoint_step"] == 2
+    with h5py.File(path, "a") as f:   # a row after the checkpoint at step 2
+        f["runs/shear/log/stress"][3] += 1e-3
+    with pytest.raises(ResumeMismatchError) as info:
+        sample_task(task, path)
+    assert any(f"granshear discard {path} shear" in note for note in info.value.__notes__)
+    assert cli(["discard", str(tmp_path / "ref.h5"), "shear"]) == 2
+    assert "is complete" in capsys.readouterr().err
+    assert cli(["discard", str(path), "shear"]) == 0
+    assert "discarded run 'shear' (kind 'aqs'" in capsys.readouterr().out
+    assert not st.has_run("shear") and st.run_attrs("quench")["complete"]
+    got = sample_task(task, path)
+    ref = Store(tmp_path / "ref.h5", create=False).read_log("shear")
+    np.testing.assert_array_equal(st.read_log("shear")["stress"], ref["stress"])
+    assert got["n_steps"] == 6

@@ -65,6 +65,17 @@ def refuse_existing_run(store, name: str, kind: str, overwrite: bool, resume_hin
     raise SystemExit(f"error: {store.path} {what}; use another --name{resume_hint} or --overwrite to replace it")
 
 
+def cmd_discard(args):
+    from .store import Store
+
+    st = Store(args.store, create=False)
+    if not st.path.exists():
+        raise FileNotFoundError(f"no store {st.path}")
+    w = st.discard_run(args.run, complete=args.complete)
+    print(f"{st.path}: discarded run '{w['run']}' (kind {w['kind']!r}, {w['rows']} stored rows, "
+          f"{'complete' if w['complete'] else 'unfinished'}); the next run of its scene or command starts it again")
+
+
 def cmd_info(args):
     from .store import Store
 
@@ -141,6 +152,16 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--check", action="store_true",
                    help="read every dataset back (fletcher32 checksums): name corrupted objects, exit 1 if any")
     i.set_defaults(func=cmd_info)
+
+    dc = sub.add_parser("discard", help="remove one unfinished run from a store so that it starts again (e.g. "
+                                        "after a resume was refused as not the same run)",
+                        description="Removes run RUN of STORE (log, packings, arrays) in one transaction; refused "
+                                    "while another live process writes the store, and for a complete run unless "
+                                    "--complete. Other runs (a sample's swap MC and quench) are kept.")
+    dc.add_argument("store")
+    dc.add_argument("run", help="run name, e.g. shear (a scene sample's AQS run)")
+    dc.add_argument("--complete", action="store_true", help="also discard a complete run (its result is lost)")
+    dc.set_defaults(func=cmd_discard)
 
     e = sub.add_parser("export", help="export a stored packing to extended XYZ (OVITO) or a LAMMPS data file")
     e.add_argument("source", help="STORE.h5:NAME (a packing) or STORE.h5:RUN/LABEL (a run's snapshot)")

@@ -292,10 +292,15 @@ def sample_task(task: dict, path) -> dict:
     if t["checkpoint_every"] is not None:
         adaptive["flush_every"] = int(t["checkpoint_every"])
     from .lammps_runtime import FireParams, NotConvergedError
+    from .shear.checkpoints import ResumeMismatchError
 
     try:
         sh = aqs(p0_pack, t["max_strain"], t["step"], k_v=t["k_v"], tol=t["tol"], store=st, run="shear",
                  resume=True, snapshot_strains=tuple(t["snapshot_strains"]), **adaptive)
+    except ResumeMismatchError as exc:
+        exc.add_note(f"{st.path}: its swap MC and quench are kept; to shear this sample again from its start: "
+                     f"`granshear discard {st.path} shear`, then start the run again (docs/reliability.md)")
+        raise
     except NotConvergedError as exc:
         if "budget maxiter" in str(exc) and t["aqs_minimizer"] is None:
             now = t["aqs_maxiter"] or FireParams.maxiter

@@ -48,6 +48,30 @@ def git_commit() -> dict:
         return {"commit": None, "dirty": None}
 
 
+@functools.lru_cache(maxsize=1)
+def cpu() -> dict:
+    """The CPU a result was computed on: its model and the vector extensions that choose the
+    BLAS kernels (NOTE: a result that goes through BLAS may differ in its last bits between
+    CPUs; granshear's resume-critical arithmetic is elementwise, `granshear.packing`)."""
+    model, flags = platform.processor() or None, set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, val = line.partition(":")
+            if key.strip() == "model name" and not model:
+                model = val.strip()
+            elif key.strip() == "flags":
+                flags = set(val.split())
+                break
+    except OSError:
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as feats  # (what numpy's kernels see)
+    except ImportError:  # pragma: no cover (a numpy without it: the kernel's flags)
+        feats = {}
+    simd = sorted(k for k in ("FMA3", "AVX2", "AVX512F", "ASIMD", "SVE") if feats.get(k))
+    return dict(model=model, simd=simd or sorted(f for f in flags if f in ("fma", "avx2", "avx512f")))
+
+
 def to_jsonable(x):
     """Convert numpy scalars/arrays, dataclasses, Paths, ... into JSON-serialisable objects."""
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
@@ -81,6 +105,7 @@ def provenance(params: dict | None = None, seed=None, wall_time: float | None = 
         "git": git_commit(),
         "host": platform.node(),
         "platform": platform.platform(),
+        "cpu": cpu(),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "wall_time": wall_time,
         "convergence": to_jsonable(convergence or {}),

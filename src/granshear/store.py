@@ -53,6 +53,10 @@ def _json(x) -> str:
     return json.dumps(to_jsonable(x), sort_keys=True)
 
 
+def _attr_str(v) -> Optional[str]:
+    return v.decode() if isinstance(v, bytes) else v
+
+
 def _check_name(name: str, what: str):
     if not isinstance(name, str) or not name or name.startswith("/") or ".." in name:
         raise ValueError(f"{what} name must be a non-empty relative string, got {name!r}")
@@ -252,6 +256,23 @@ class Store(StoreFile):
                 if self._run(f, name).attrs.get("complete"):
                     raise ValueError(f"{self.path}: run '{name}' is complete: nothing to resume")
             storelock.open_session(self.path, name)
+
+    def discard_run(self, name: str, complete: bool = False) -> dict:
+        """Remove run ``name`` (its log, packings and arrays) so that the next call starts it
+        again, e.g. after a resume was refused (`ResumeMismatchError`: not the same run). An
+        unfinished run only, unless ``complete=True``. Returns what was removed (kind, rows,
+        complete). Takes the write lock: `StoreLockedError` while another live process writes the
+        store (nothing is removed then)."""
+        with self.transaction() as f:
+            g = self._run(f, name)
+            what = dict(run=name, kind=_attr_str(g.attrs.get("kind")), complete=bool(g.attrs.get("complete")),
+                        rows=int(g.attrs.get("last_complete_step", -1)) + 1)
+            if what["complete"] and not complete:
+                raise ValueError(f"{self.path}: run '{name}' is complete: discarding it loses a finished result; "
+                                 "pass complete=True (--complete) if that is meant")
+            del f[f"runs/{name}"]
+        storelock.close_session(self.path, name)
+        return what
 
     def append_log(self, name: str, rows: dict, snapshots: Optional[dict] = None,
                    result: Optional[dict] = None, complete: Optional[bool] = None,
