@@ -27,20 +27,29 @@ def ref():
     return p, z
 
 
+# NOTE: identical to 1e-12 until commit 6a5da8c, which made `Packing.wrapped` elementwise (the
+# LAMMPS data file's positions: the old LAPACK/BLAS round trip changed some of them in the last
+# bit, the new one keeps them). FIRE then stops at another point inside the same minimum: measured
+# |d sigma| <= 1.6e-11, |d P| <= 1.2e-11 (the mean-residual-force tolerance is 1e-11), energies
+# within 2e-14 relative, the stress drop at the same step. The tolerances below are that scale.
+ATOL = 5e-11
+
+
 def test_aqs_same_numbers_as_single_module(ref):
     p, z = ref
     r = shear.aqs(p, 0.03, 1e-3)
     np.testing.assert_array_equal(r.strain, z["aqs_strain"])
-    np.testing.assert_allclose(r.stress, z["aqs_stress"], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(r.pressure, z["aqs_pressure"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.stress, z["aqs_stress"], rtol=0, atol=ATOL)
+    np.testing.assert_allclose(r.pressure, z["aqs_pressure"], rtol=0, atol=ATOL)
     np.testing.assert_allclose(r.energy, z["aqs_energy"], rtol=1e-12, atol=1e-18)
-    assert np.sum(np.diff(r.stress) < 0) >= 1          # the curve crosses a plastic event
+    drops = np.flatnonzero(np.diff(r.stress) < -1e-6)
+    assert drops.size >= 1 and np.array_equal(drops, np.flatnonzero(np.diff(z["aqs_stress"]) < -1e-6))
 
 
 def test_cycle_and_decompression_same_numbers(ref):
     p, z = ref
     c = shear.cycle(p, 4e-3, 1e-3, symmetric=True)
-    np.testing.assert_allclose(c.stress, z["cycle_stress"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c.stress, z["cycle_stress"], rtol=0, atol=ATOL)
     a = shear.aqs(p, 0.03, 1e-3)
     # NOTE: the single-module code never restarted its LAMMPS instance; the package restarts it at
     # every checkpoint (exact resume, granshear.shear.checkpoints: here at steps 0, 50, ..., 400 of
