@@ -17,6 +17,10 @@ Early stop (``early_unjammed_stop``, default True): a minimisation is halted onc
 ``e_jam`` -- that state can only end unjammed, so the protocol's decision is unchanged while the
 slow final decay of the last overlaps is skipped (see benchmarks/bench_quench.py for phi_j
 distributions with and without it).
+
+Checkpoints (``checkpoint_every``, opt-in; `quench` with ``store=``): the protocol runs as a
+state machine, one minimisation per pass, so that every K-th minimisation can be stored with
+the protocol's state and resumed exactly (docs/reliability.md, "The quench: opt-in checkpoints").
 """
 from __future__ import annotations
 
