@@ -50,14 +50,8 @@ if mode == "step":            # killed right after step k was computed (before i
         return orig_relax(*a, **kw)
     dec.relax = relax
 elif mode == "flush":          # killed inside the k-th store transaction, before its rename
-    real = os.replace
-    count = [0]
-    def replace(a, b):
-        count[0] += 1
-        if count[0] == k:
-            die()
-        return real(a, b)
-    os.replace = replace
+    from granshear.testing import kill_in_transaction
+    kill_in_transaction(k)
 st = Store(path)
 p = st.read_packing("start")
 kw = dict(flush_every=7, flush_seconds=float(sys.argv[5]), store=st, run="r")

@@ -23,32 +23,17 @@ from granshear.store import Store
 KW = dict(dphi0=1e-3, dphi_min=1e-5, checkpoint_every=3)
 
 _CHILD = r"""
-import os, signal, sys
+import sys
 mode, k, path = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 import granshear.quench as gq
 from granshear.packing import random_packing
 from granshear.store import Store
-
-def die():
-    os.kill(os.getpid(), signal.SIGKILL)
+from granshear.testing import kill_after_call, kill_in_transaction
 
 if mode == "min":            # killed right after minimisation k (before anything else is done)
-    orig, count = gq.relax_min, [0]
-    def relax_min(*a, **kw):
-        r = orig(*a, **kw)
-        count[0] += 1
-        if count[0] == k:
-            die()
-        return r
-    gq.relax_min = relax_min
+    kill_after_call(gq, "relax_min", k)
 else:                        # killed inside the k-th store transaction, before its rename
-    real, count = os.replace, [0]
-    def replace(a, b):
-        count[0] += 1
-        if count[0] == k:
-            die()
-        return real(a, b)
-    os.replace = replace
+    kill_in_transaction(k)
 gq.quench(random_packing(24, 2, 0.80, seed=4), 1e-2, dphi0=1e-3, dphi_min=1e-5, checkpoint_every=3,
           store=Store(path))
 """

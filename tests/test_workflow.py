@@ -498,17 +498,11 @@ def test_cost_estimate_in_the_units_a_run_is_planned_with():
 
 
 _KILL_QUENCH = r"""
-import os, signal, sys
+import sys
 import granshear.quench as gq
 from granshear.pipeline import sample_task
-orig, count = gq.relax_min, [0]
-def relax_min(*a, **kw):
-    r = orig(*a, **kw)
-    count[0] += 1
-    if count[0] == int(sys.argv[2]):
-        os.kill(os.getpid(), signal.SIGKILL)
-    return r
-gq.relax_min = relax_min
+from granshear.testing import kill_after_call
+kill_after_call(gq, "relax_min", int(sys.argv[2]))
 sample_task(dict(key="k", n=24, d=3, phi_g=None, phi_start=0.62, max_strain=0.004, step=2e-3, dphi0=1e-3,
                  dphi_min=1e-5, quench_checkpoint_every=4), sys.argv[1])
 """

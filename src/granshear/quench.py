@@ -414,7 +414,6 @@ def _storable(rows: dict) -> dict:
 def store_quench(store, name: str, start: Packing, res: QuenchResult, overwrite: bool = False):
     """Write a quench run: params/provenance, the step log, the start, jammed and P0 packings."""
     store.create_run(name, "quench", res.params, overwrite=overwrite, provenance_=res.provenance)
-    log = {k: (v.astype("S") if v.dtype.kind == "U" else v) for k, v in res.log.items()}
-    store.append_log(name, log)
+    store.append_log(name, _storable(res.log))
     store.finish_run(name, res.summary(), snapshots={"start": start, "jammed": res.packing_jammed,
                                                      "p0": res.packing})

@@ -228,8 +228,7 @@ class Store(StoreFile):
             key = f"runs/{name}"
             if key in f:
                 if not overwrite:
-                    old = f[key].attrs.get("kind")
-                    old = old.decode() if isinstance(old, bytes) else old
+                    old = _attr_str(f[key].attrs.get("kind"))
                     what = (f"a run '{name}' of kind {old!r} exists (a {kind!r} run was asked for under the same "
                             "name)" if old != kind else f"run '{name}' exists (kind {kind!r})")
                     raise FileExistsError(f"{self.path}: {what}; use another name or pass overwrite=True to "
