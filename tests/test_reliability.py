@@ -202,6 +202,29 @@ print("holding", flush=True)
 time.sleep(60)
 """
 
+def test_discard_is_refused_while_another_process_writes(tmp_path):
+    """`Store.discard_run` takes the write lock: while a live process writes the store (here it
+    holds its run 'r' open) the discard is refused at once and the file is untouched; once that
+    process is gone the unfinished run is removed, the others kept."""
+    path = tmp_path / "s.h5"
+    st = Store(path)
+    st.write_packing("a", random_packing(8, 3, 0.3, seed=1))
+    child = subprocess.Popen([sys.executable, "-c", _HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "holding"
+        before = path.read_bytes()
+        with pytest.raises(StoreLockedError, match=f"locked for writing by process {child.pid}"):
+            st.discard_run("r")
+        assert path.read_bytes() == before
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait()
+    assert st.discard_run("r") == dict(run="r", kind="test", complete=False, rows=0)
+    assert not st.has_run("r") and st.packings() == ["a"]
+    with pytest.raises(KeyError, match="no run 'r'"):
+        st.discard_run("r")
+
+
 _WRITER = r"""
 import sys
 from granshear.packing import random_packing
