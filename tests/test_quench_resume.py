@@ -139,3 +139,21 @@ def test_bad_checkpoint_interval(bad):
     with pytest.raises(ValueError, match="checkpoint_every .minimisations between checkpoints. must be None or an "
                                          "integer >= 1"):
         gq.quench(_start(), 1e-2, checkpoint_every=bad)
+
+
+def test_a_store_whose_log_and_checkpoint_disagree_is_refused(tmp_path):
+    """A checkpoint says how many minimisations came before it; a log that holds another number
+    (a store edited or broken by hand) is refused with a RuntimeError naming both, not spliced."""
+    import h5py
+
+    path = tmp_path / "q.h5"
+    child = subprocess.run([sys.executable, "-c", _CHILD, "min", "20", str(path)], capture_output=True, text=True,
+                           timeout=300)
+    assert child.returncode == -signal.SIGKILL, child.stderr[-2000:]
+    with h5py.File(path, "a") as f:
+        g = f["runs/quench"]
+        for ds in g["log"].values():
+            ds.resize(15, axis=0)
+        g.attrs["last_complete_step"] = 14
+    with pytest.raises(RuntimeError, match="its log holds 15 minimisations, its checkpoint 18"):
+        gq.quench(_start(), 1e-2, store=Store(path), resume=True, **KW)
