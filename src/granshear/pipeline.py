@@ -348,11 +348,17 @@ def sample_task(task: dict, path) -> dict:
 #   search counted from phi_g to `estimated_phi_j` (it was counted to 0.655, 2.3x too few
 #   minimisations at phi_g = 0.64) the model gave 40 core-hours for the central preset against
 #   ~46 measured.
+#   Refitted again 2026-12-17 13:15 UTC to the whole finished central run (64 samples, 8 per
+#   group, `benchmarks/measured_costs.py runs/fig3_central`): near jamming 4.74 s per 5e-4 step
+#   over 32 whole curves (1.25-8.4 per sample; 5.45 at TABLE_STEP), over-compressed 1.27 s per
+#   2e-3 step (32 curves, 0.40-3.3), quench 1.03 and 1.08 s per minimisation (near jamming,
+#   P0 = 10): the model gives 39.1 core-hours for the central preset against 38.2 measured (the
+#   40-sample table gave 46.5: the later samples ran faster per step).
 AQS_SECONDS_PER_STEP = {
-    "near_jamming": {128: 0.21, 500: 1.4, 1000: 6.6},
-    "over_compressed": {128: 0.12, 500: 0.20, 1000: 1.44},
+    "near_jamming": {128: 0.21, 500: 1.4, 1000: 5.45},
+    "over_compressed": {128: 0.12, 500: 0.20, 1000: 1.27},
 }
-QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16, 1000: 1.25}
+QUENCH_SECONDS_PER_MINIMIZATION = {128: 0.19, 500: 0.16, 1000: 1.05}
 #: J-point of random (unannealed) starts in 3D (Jin et al.; tests/test_quench.py)
 PHI_J_RANDOM = 0.655
 #: per-step AQS cost ~ step^STEP_EXPONENT (fidelity atlas, N = 128)
