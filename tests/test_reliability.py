@@ -202,6 +202,19 @@ print("holding", flush=True)
 time.sleep(60)
 """
 
+@contextlib.contextmanager
+def _held_by_a_child(path):
+    """A child process that holds ``path``'s write lock (its run 'r' open) until the block ends
+    (then SIGKILLed: the kernel drops its lock)."""
+    child = subprocess.Popen([sys.executable, "-c", _HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "holding"
+        yield child
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait()
+
+
 def test_discard_is_refused_while_another_process_writes(tmp_path):
     """`Store.discard_run` takes the write lock: while a live process writes the store (here it
     holds its run 'r' open) the discard is refused at once and the file is untouched; once that
@@ -209,16 +222,11 @@ def test_discard_is_refused_while_another_process_writes(tmp_path):
     path = tmp_path / "s.h5"
     st = Store(path)
     st.write_packing("a", random_packing(8, 3, 0.3, seed=1))
-    child = subprocess.Popen([sys.executable, "-c", _HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "holding"
+    with _held_by_a_child(path) as child:
         before = path.read_bytes()
         with pytest.raises(StoreLockedError, match=f"locked for writing by process {child.pid}"):
             st.discard_run("r")
         assert path.read_bytes() == before
-    finally:
-        child.send_signal(signal.SIGKILL)
-        child.wait()
     assert st.discard_run("r") == dict(run="r", kind="test", complete=False, rows=0)
     assert not st.has_run("r") and st.packings() == ["a"]
     with pytest.raises(KeyError, match="no run 'r'"):
@@ -239,9 +247,7 @@ def test_second_writer_gets_a_clear_error_at_once(tmp_path):
     path = tmp_path / "s.h5"
     st = Store(path)
     st.write_packing("a", random_packing(8, 3, 0.3, seed=1))
-    child = subprocess.Popen([sys.executable, "-c", _HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "holding"
+    with _held_by_a_child(path) as child:
         before = path.read_bytes()
         t0 = time.perf_counter()
         with pytest.raises(StoreLockedError, match=f"locked for writing by process {child.pid}.*run.*'r'"):
@@ -249,9 +255,6 @@ def test_second_writer_gets_a_clear_error_at_once(tmp_path):
         assert time.perf_counter() - t0 < 1.0  # at once, not after a wait
         assert path.read_bytes() == before
         assert st.packings() == ["a"] and st.has_run("r")  # reading is never locked
-    finally:
-        child.send_signal(signal.SIGKILL)
-        child.wait()
     st.write_packing("b", random_packing(8, 3, 0.3, seed=2))  # the kernel dropped the dead holder's lock
     assert sorted(st.packings()) == ["a", "b"]
 
@@ -289,11 +292,8 @@ def test_writer_of_a_store_is_told_alive_or_gone(tmp_path):
     assert w["alive"] is True and w["pid"] == os.getpid() and w["runs"] == ["mine"]
     st.finish_run("mine", {})
     assert writer(path) == {}  # (let go: the file is removed)
-    child = subprocess.Popen([sys.executable, "-c", _HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
-    assert child.stdout.readline().strip() == "holding"
-    assert writer(path)["alive"] is True and writer(path)["pid"] == child.pid
-    child.send_signal(signal.SIGKILL)
-    child.wait()
+    with _held_by_a_child(path) as child:
+        assert writer(path)["alive"] is True and writer(path)["pid"] == child.pid
     before = lock_path(path).read_bytes()
     w = writer(path)
     assert w["alive"] is False and w["pid"] == child.pid and w["runs"] == ["r"]
