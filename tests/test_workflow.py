@@ -596,3 +596,28 @@ def test_refused_resume_of_a_sample_then_discard_and_start_again(tmp_path, capsy
     ref = Store(tmp_path / "ref.h5", create=False).read_log("shear")
     np.testing.assert_array_equal(st.read_log("shear")["stress"], ref["stress"])
     assert got["n_steps"] == 6
+
+
+def test_status_while_only_preparations_exist(tmp_path, capsys):
+    """A scene whose shared preparations run before any sample (prep/ only, no samples/ yet):
+    `granshear status` reports them (finished = its record complete; planned = samples x phi_g
+    from params.json) instead of refusing the folder; a folder with neither is refused."""
+    from granshear.cli import main as cli
+    from granshear.runstatus import run_status
+
+    out = tmp_path / "run"
+    (out / "prep").mkdir(parents=True)
+    (out / "params.json").write_text(json.dumps({"params": dict(samples=3, phi_g=[0.6, 0.62], p0=[1e-2, 10.0])}))
+    done = Store(out / "prep" / "prep_phig0.6_s0.h5")
+    done.create_run("sample", "sample", {})
+    done.finish_run("sample", {})
+    Store(out / "prep" / "prep_phig0.6_s1.h5").create_run("sample", "sample", {})  # this process writes it
+    s = run_status(out)
+    assert s["rows"] == [] and s["planned"] == 12
+    assert s["preparations"] == dict(stores=2, finished=1, under_way=1, planned=6)
+    assert cli(["status", str(out)]) in (0, None)
+    assert "preparations (prep/, swap MC shared by the P0 values): 1 finished of 6 planned, 1 under way" in \
+        capsys.readouterr().out
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="no samples/ or prep/"):
+        run_status(tmp_path / "empty")

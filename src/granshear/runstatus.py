@@ -16,6 +16,8 @@ import math
 import time
 from pathlib import Path
 
+from typing import Optional
+
 import numpy as np
 
 __all__ = ["sample_status", "sample_cost", "cost_summary", "work_left", "run_status", "format_status"]
@@ -221,10 +223,12 @@ def run_status(folder) -> dict:
     writes it, or one on another host), ``waiting`` (unfinished, no live writer: queued, or
     stopped by a kill and resumed when the run is started again), ``remaining_hours_under_way``,
     ``cost`` (`cost_summary` of the work stored so far, finished samples and those under way),
-    ``work_left`` (`work_left`: core-hours still to do, by the finished samples' mean costs)."""
+    ``work_left`` (`work_left`: core-hours still to do, by the finished samples' mean costs),
+    ``preparations`` (`prep_status`; None without prep/). A folder whose preparations run
+    before any sample exists (prep/ only) has no rows yet."""
     folder = Path(folder)
-    if not (folder / "samples").is_dir():
-        raise FileNotFoundError(f"{folder} is not a run folder of a scene (no samples/ in it)")
+    if not (folder / "samples").is_dir() and not (folder / "prep").is_dir():
+        raise FileNotFoundError(f"{folder} is not a run folder of a scene (no samples/ or prep/ in it)")
     params = {}
     if (folder / "params.json").is_file():
         raw = json.loads((folder / "params.json").read_text())
@@ -237,7 +241,35 @@ def run_status(folder) -> dict:
     return dict(folder=str(folder), rows=rows, planned=_planned(params), finished=len(rows) - len(busy) - len(waiting),
                 under_way=len(busy), waiting=len(waiting), cost=cost_summary(costs),
                 work_left=work_left(rows, costs, _planned_groups(params)),
-                remaining_hours_under_way=float(sum(r.get("remaining_hours", 0.0) for r in busy)))
+                remaining_hours_under_way=float(sum(r.get("remaining_hours", 0.0) for r in busy)),
+                preparations=prep_status(folder, params))
+
+
+def prep_status(folder, params: Optional[dict] = None) -> Optional[dict]:
+    """The shared swap-MC preparations of a run folder (prep/*.h5, one per (phi_g, seed), used
+    by every P0): ``stores``, ``finished`` (its ``sample`` run complete), ``under_way`` (a live
+    process writes it), ``planned`` (samples x phi_g where ``params`` say so, else None); None
+    when there is no prep/."""
+    from .store import Store
+    from .storelock import writer
+
+    d = Path(folder) / "prep"
+    if not d.is_dir():
+        return None
+    paths = sorted(d.glob("*.h5"))
+    done = busy = 0
+    for p in paths:
+        st = Store(p, create=False)
+        done += int("sample" in st.runs() and bool(st.run_attrs("sample").get("complete")))
+        w = writer(p)
+        busy += int(bool(w) and w.get("alive") is not False)
+    planned = None
+    try:
+        pg = params["phi_g"] if isinstance(params["phi_g"], list) else [params["phi_g"]]
+        planned = int(params["samples"]) * len(pg)
+    except (KeyError, TypeError, ValueError):
+        pass
+    return dict(stores=len(paths), finished=done, under_way=busy, planned=planned)
 
 
 def _ago(r: dict) -> str:
@@ -276,6 +308,11 @@ def format_status(s: dict, workers: int = 2) -> str:
                  + (f", {s['waiting']} waiting (no live process writes them: queued, or stopped and resumed "
                     f"from their last checkpoint when the run is started again)" if s.get("waiting") else "")
                  + (f", {planned - len(s['rows'])} not started" if planned and planned > len(s["rows"]) else ""))
+    pr = s.get("preparations")
+    if pr:
+        lines.append(f"preparations (prep/, swap MC shared by the P0 values): {pr['finished']} finished"
+                     + (f" of {pr['planned']} planned" if pr.get("planned") else f" of {pr['stores']}")
+                     + f", {pr['under_way']} under way")
     if "cost" in s:
         c = s["cost"]
         lines.append(f"work stored so far: {c['core_hours']:.1f} core-hours (swap MC {c['swapmc_hours']:.1f}, quench "
