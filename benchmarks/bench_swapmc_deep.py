@@ -78,7 +78,7 @@ def ladder_source(template: str, seed: int, run: str = "swapmc"):
 
 def run_chain(args, phi, seed, first, work, start=None, source=None, kind="ladder"):
     # (a ladder's store per seed: the seeds run in parallel processes, one writer per store)
-    prefix = "above" if kind == "from_above" else "ladder"
+    prefix = {"from_above": "above", "continued_below": "cont_below", "continued_above": "cont_above"}.get(kind, "ladder")
     store = Store(work / (f"{prefix}_phi{phi:.3f}_s{seed}.h5" if start is not None else f"phi{phi:.3f}.h5"))
     tau = _tau_guess(phi)
     max_sweeps = args.max_sweeps or _round(args.max_tau * tau)
@@ -164,8 +164,9 @@ def chart(summary, rows, diameters, path):
         return 100.0 * (np.asarray(z, float) / ref - 1.0)
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    colour = {"grown": "C0", "ladder": "C2", "from_above": "C3"}
-    shift = {"grown": -0.0008, "ladder": 0.0, "from_above": 0.0008}
+    colour = {"grown": "C0", "ladder": "C2", "from_above": "C3", "continued_below": "C1", "continued_above": "C4"}
+    shift = {"grown": -0.0008, "ladder": 0.0, "from_above": 0.0008, "continued_below": -0.0004,
+             "continued_above": 0.0012}
     for r in rows:
         start = r.get("start", "grown")
         c, x = colour.get(start, "C0"), r["phi"] + shift.get(start, 0.0)
@@ -228,7 +229,8 @@ def merge(paths, out: Path) -> int:
     chart(summary, rows, grow(n, 3, 0.5, seed=0).diameters, out.with_suffix(".png"))
     md = markdown(rows) + "".join(
         f"\nφ = {t['phi']}: Z from below {t['z_below']:.2f} ± {t['z_below_err']:.2f} ({t['chains_below']} chains), "
-        f"from above {t['z_above']:.2f} ± {t['z_above_err']:.2f} ({t['chains_above']}): {t['sigma']:+.1f}σ\n"
+        f"from above {t['z_above']:.2f} ± {t['z_above_err']:.2f} ({t['chains_above']}): {t['sigma']:+.1f}σ — "
+        + (f"bracket closed, Z = {t['z']:.2f} ± {t['z_err']:.2f}\n" if t.get("closed") else "bracket open\n")
         for t in res["two_sided"])
     out.with_suffix(".md").write_text(md)
     print(md)
@@ -236,24 +238,25 @@ def merge(paths, out: Path) -> int:
 
 
 def two_sided(rows) -> list:
-    """Per phi with passed chains started from below (grown or ladder) and from above: the Z of
-    each side (inverse-variance mean, error the larger of the combined one and the scatter) and
-    their difference in combined errors. Equilibrium is bracketed where the two agree."""
+    """Per phi with passed chains started from below (grown, ladder, continued from below) and
+    from above (expanded, continued from above): `granshear.swapmc.bracket.bracket` of their
+    settled windows (chunk-scatter errors): each side's Z, their difference in combined errors,
+    and whether the bracket closed (the bracketed equilibrium Z and its error)."""
+    from granshear.swapmc.bracket import ChainWindow, bracket
+
+    sides = {"grown": "below", "ladder": "below", "continued_below": "below", "from_above": "above",
+             "continued_above": "above"}
     out = []
     for phi in sorted({r["phi"] for r in rows}):
-        side = {}
-        for name, starts in (("below", ("grown", "ladder")), ("above", ("from_above",))):
-            ok = [r for r in rows if r["phi"] == phi and r["passed"] and r.get("start", "grown") in starts]
-            if ok:
-                z, e = np.array([r["z"] for r in ok]), np.array([r["z_err"] for r in ok])
-                zm, err = float(np.sum(z / e**2) / np.sum(1 / e**2)), float(1 / math.sqrt(np.sum(1 / e**2)))
-                if len(ok) > 1:
-                    err = max(err, float(np.std(z, ddof=1) / math.sqrt(len(ok))))
-                side[name] = (zm, err, len(ok))
-        if len(side) == 2:
-            (zb, eb, nb), (za, ea, na) = side["below"], side["above"]
-            out.append(dict(phi=phi, z_below=zb, z_below_err=eb, chains_below=nb, z_above=za, z_above_err=ea,
-                            chains_above=na, sigma=(za - zb) / math.hypot(ea, eb)))
+        ws = [ChainWindow.from_chunks(r["chunks"], sides[r.get("start", "grown")],
+                                      f"{r.get('start', 'grown')} s{r['seed']}", first=int(r["settled_chunk"]))
+              for r in rows if r["phi"] == phi and r["passed"] and r.get("settled_chunk") is not None]
+        if {w.side for w in ws} == {"below", "above"}:
+            b = bracket(ws)
+            out.append(dict(phi=phi, z_below=b.z_below, z_below_err=b.z_below_err, chains_below=b.chains_below,
+                            z_above=b.z_above, z_above_err=b.z_above_err, chains_above=b.chains_above,
+                            sigma=b.sigma, closed=b.passed, z=b.z if b.passed else None,
+                            z_err=b.z_err if b.passed else None, message=b.message, windows=b.scalars()["windows"]))
     return out
 
 
@@ -290,6 +293,12 @@ def main(argv=None):
                     help="the two-sided test: one chain per --phi and seed from the final state of the chain stored "
                          "in FROM (a path with {seed}; run --ladder-run) at a HIGHER phi, expanded to phi "
                          "(rows start = from_above, stores <work>/above_phi<phi>_s<seed>.h5)")
+    ap.add_argument("--continue", dest="cont", default=None, metavar="FROM",
+                    help="continue a stored chain at the same phi: a new chain (its own store <work>/cont_<side>_phi<phi>_"
+                         "s<seed>.h5, delta tuned anew for --first / 5 sweeps) from the final state of the chain in FROM "
+                         "(a path with {seed}; run --ladder-run), e.g. to see whether a passed chain's Z keeps drifting")
+    ap.add_argument("--side", choices=("below", "above"), default=None,
+                    help="with --continue: the side from which the continued chain approached phi (rows continued_<side>)")
     ap.add_argument("--first", type=int, nargs="+", default=None,
                     help="first chunk (= tuning) sweeps per phi (default 2 x the tau_alpha table, min 2000)")
     ap.add_argument("--min-tau", type=float, default=3.0)
@@ -326,7 +335,19 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     seeds = args.seeds if args.seeds is not None else list(range(args.chains))
-    if args.from_above:
+    if args.cont:
+        if args.side is None:
+            ap.error("--continue needs --side below|above (how the continued chain approached phi)")
+        made = []
+        for seed in seeds:
+            src, source = ladder_source(args.cont, seed, args.ladder_run)
+            for phi, first in zip(args.phi, firsts):
+                if abs(src.phi - phi) > 1e-9:
+                    ap.error(f"--continue: the stored state is at phi = {src.phi:.6f}, not {phi}")
+                made.append(run_chain(args, phi, seed, first, work, start=src, source=source,
+                                      kind=f"continued_{args.side}"))
+        rows = [m[0] for m in made]
+    elif args.from_above:
         from granshear.swapmc import compress
 
         made = []

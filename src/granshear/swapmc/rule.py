@@ -27,6 +27,14 @@ resumed, by the rule it was made with):
     Chunks are planned ``chunk_tau`` tau_alpha long (so each sees F_s fall below 1/e with
     room, max_lag = half a chunk); a chunk that does not is followed by one twice as long.
 
+``settled-eos-v1`` (`EOSRule`): settled-v2, and the settled window's Z agrees with an equilibrium
+    Z measured by *bracketing* (`granshear.swapmc.bracket`: chains that approached phi from below
+    and from above agree) within ``eos_sigma`` combined errors; the window's error is the larger of
+    the blocking error and the scatter of its chunks' Z over sqrt(chunks). Why: at phi >= 0.64
+    (N = 1000) Z is correlated over longer than the settled-v2 blocks, and chains from below passed
+    settled-v2 while still 0.6-1.4 above the bracketed value (docs/swapmc.md, "Bracketing"). A
+    window that disagrees is refused ("still aging"); the chain runs on and a later window may pass.
+
 `judge` returns a `Verdict`: passed, the reasons it was refused, and the numbers (settled at
 sweep X, n_tau after settling, Z slope +- error, tau_alpha of the last chunk against before).
 Time in sweeps (N attempted moves).
@@ -39,10 +47,10 @@ from typing import Callable, ClassVar, Optional
 
 import numpy as np
 
-__all__ = ["SettledRule", "Verdict", "Trend", "resolve_rule", "blocked_trend", "chunk_blocks", "judge", "RULES"]
+__all__ = ["SettledRule", "EOSRule", "Verdict", "Trend", "resolve_rule", "blocked_trend", "chunk_blocks", "judge", "RULES"]
 
 #: the rule names; "legacy" is the rule of chains stored without a ``rule`` parameter
-RULES = ("legacy", "settled-v2")
+RULES = ("legacy", "settled-v2", "settled-eos-v1")
 
 
 def _num(x, name, lo, hi, lo_open=True, hi_open=False):
@@ -113,18 +121,48 @@ class SettledRule:
         return cls(**p).validate()
 
 
+@dataclass(frozen=True)
+class EOSRule(SettledRule):
+    """The ``settled-eos-v1`` rule (module docstring): `SettledRule`'s conditions and the settled
+    window's Z within ``eos_sigma`` combined errors of ``z_eq`` +- ``z_eq_err``, the equilibrium Z
+    at this (N, d, phi, swap window, size distribution) measured by bracketing
+    (`granshear.swapmc.bracket.bracket`; tabulated in `granshear.swapmc.eos`).
+
+    z_eq, z_eq_err : the bracketed equilibrium Z and its error (> 0, >= 0)
+    eos_sigma : allowed |Z_window - z_eq| in combined errors (two-sided)
+    """
+
+    z_eq: float = float("nan")
+    z_eq_err: float = float("nan")
+    eos_sigma: float = 2.0
+    name: ClassVar[str] = "settled-eos-v1"
+
+    def validate(self) -> "EOSRule":
+        super().validate()
+        _num(self.z_eq, "z_eq (the bracketed equilibrium Z = beta P / rho; granshear.swapmc.eos)", 1.0, 1e6, lo_open=False)
+        _num(self.z_eq_err, "z_eq_err (error of the bracketed equilibrium Z)", 0.0, 1e6, lo_open=False)
+        _num(self.eos_sigma, "eos_sigma (allowed |Z - z_eq| in combined errors)", 0.0, 10.0)
+        return self
+
+
 def resolve_rule(rule) -> Optional[SettledRule]:
     """None or 'legacy' -> None (the legacy rule); 'settled-v2' -> its defaults; a `SettledRule`
-    (validated) or its ``params()`` dict -> that rule."""
+    or `EOSRule` (validated) or its ``params()`` dict -> that rule. 'settled-eos-v1' needs its
+    z_eq: pass an `EOSRule` (e.g. `granshear.swapmc.eos.eos_rule`) or its params."""
     if rule is None or (isinstance(rule, str) and rule == "legacy"):
         return None
     if isinstance(rule, str):
         if rule == SettledRule.name:
             return SettledRule()
+        if rule == EOSRule.name:
+            raise ValueError("rule 'settled-eos-v1' needs the bracketed equilibrium Z: pass EOSRule(z_eq=..., "
+                             "z_eq_err=...) or granshear.swapmc.eos.eos_rule(n, d, phi, swap_window)")
         raise ValueError(f"rule must be one of {list(RULES)}, a SettledRule or its params() dict, got {rule!r}")
     if isinstance(rule, SettledRule):
         return rule.validate()
     if isinstance(rule, dict):
+        if rule.get("name") == EOSRule.name:
+            return EOSRule.from_params(rule)
         return SettledRule.from_params(rule)
     raise ValueError(f"rule must be one of {list(RULES)}, a SettledRule or its params() dict, got {rule!r}")
 
@@ -274,6 +312,8 @@ class Verdict:
     trend : the `Trend` of Z over the window (z_slope per sweep = trend.slope)
     z, z_err : Z of the window (the contact fit of all its gap histograms) and its blocking error
         (`Trend.mean_err`); the equilibrium estimate once passed
+    z_chunks_err : the larger of z_err and the scatter of the window's chunk Z / sqrt(chunks)
+    z_eos_sigma : (settled-eos-v1) (z - z_eq) / hypot(z_chunks_err, z_eq_err); None otherwise
     """
 
     passed: bool
@@ -290,6 +330,8 @@ class Verdict:
     rule: dict = field(default_factory=dict)
     z: float = float("nan")
     z_err: float = float("nan")
+    z_chunks_err: float = float("nan")
+    z_eos_sigma: Optional[float] = None
 
     @property
     def message(self) -> str:
@@ -299,9 +341,12 @@ class Verdict:
             f"(t = {tr.t:+.2f}, allowed {tr.threshold:.2f} at {tr.dof} dof, {tr.blocks} blocks of "
             f"{tr.block_sweeps:.3g} sweeps)")
         if self.passed:
+            eos = "" if self.z_eos_sigma is None else (
+                f" ({self.z_eos_sigma:+.2f} sigma from the bracketed z_eq = {self.rule.get('z_eq'):.3f} +- "
+                f"{self.rule.get('z_eq_err'):.2g}, chunk-scatter error {self.z_chunks_err:.2g})")
             return (f"settled at sweep {self.settled_sweep} (chunk {self.settled_chunk}): {self.n_tau:.2f} tau_alpha "
-                    f"after settling (tau_alpha = {self.tau_alpha:.4g} sweeps), Z = {self.z:.3f} +- {self.z_err:.2g}, "
-                    f"{zs}; tau_alpha of the last chunk "
+                    f"after settling (tau_alpha = {self.tau_alpha:.4g} sweeps), Z = {self.z:.3f} +- {self.z_err:.2g}"
+                    f"{eos}, {zs}; tau_alpha of the last chunk "
                     f"{self.tau_last:.4g} vs {self.tau_earlier:.4g} before (x{self.tau_ratio:.2f})")
         return "; ".join(self.reasons) + (f" [{zs}]" if zs and not any("Z trend" in r for r in self.reasons) else "")
 
@@ -313,7 +358,8 @@ class Verdict:
         out = dict(passed=self.passed, reasons=list(self.reasons), settled_chunk=self.settled_chunk,
                    settled_sweep=self.settled_sweep, window_sweeps=self.window_sweeps, n_tau=c(self.n_tau),
                    tau_alpha=c(self.tau_alpha), tau_last=c(self.tau_last), tau_earlier=c(self.tau_earlier),
-                   tau_ratio=c(self.tau_ratio), rule=self.rule, z=c(self.z), z_err=c(self.z_err))
+                   tau_ratio=c(self.tau_ratio), rule=self.rule, z=c(self.z), z_err=c(self.z_err),
+                   z_chunks_err=c(self.z_chunks_err), z_eos_sigma=c(self.z_eos_sigma))
         if tr is not None:
             out.update(z_slope=c(tr.slope), z_slope_err=c(tr.err), z_trend_t=c(tr.t),
                        z_trend_threshold=c(tr.threshold), z_trend_dof=tr.dof, z_trend_blocks=tr.blocks,
@@ -341,6 +387,9 @@ def _window(k, chunks, blocks, rule, min_tau, z_of):
     v.z = float(z_of(hist.sum(0), cnt.sum()))
     if tr is not None:
         v.z_err = tr.mean_err
+    zc = np.array([z_of(b["hist"].sum(0), b["counts"].sum()) for b in blocks[k:]], float)
+    scatter = float(np.std(zc, ddof=1) / math.sqrt(len(zc))) if len(zc) > 1 and np.all(np.isfinite(zc)) else math.nan
+    v.z_chunks_err = float(np.nanmax([v.z_err, scatter]))
     if tr is None:
         v.reasons.append(f"too few pressure blocks since sweep {v.settled_sweep} for the Z trend test "
                          f"(< min_blocks = {rule.min_blocks})")
@@ -356,7 +405,7 @@ def _window(k, chunks, blocks, rule, min_tau, z_of):
 
 
 def judge(chunks: list, blocks: list, rule: SettledRule, min_tau: float, z_of: Callable) -> Verdict:
-    """Judge a chain by the ``settled-v2`` rule (module docstring).
+    """Judge a chain by the ``settled-v2`` rule, or ``settled-eos-v1`` for an `EOSRule` (module docstring).
 
     chunks : per chunk a dict with ``tau_alpha`` (nan if F_s stayed above 1/e) and ``sweeps``
         (production); blocks : per chunk `chunk_blocks` output plus ``t0`` (chain sweep at which
@@ -380,6 +429,14 @@ def judge(chunks: list, blocks: list, rule: SettledRule, min_tau: float, z_of: C
         if v.n_tau < min_tau:
             v.reasons.append(f"{v.n_tau:.2f} tau_alpha since Z settled at sweep {v.settled_sweep} < min_tau = "
                              f"{min_tau:g} (tau_alpha = {v.tau_alpha:.4g})")
+        if isinstance(rule, EOSRule):
+            e = math.hypot(v.z_chunks_err, rule.z_eq_err)
+            v.z_eos_sigma = (v.z - rule.z_eq) / e if e > 0 else (0.0 if v.z == rule.z_eq else math.inf)
+            if not abs(v.z_eos_sigma) <= rule.eos_sigma:
+                v.reasons.append(f"Z of the window since sweep {v.settled_sweep} = {v.z:.3f} +- {v.z_chunks_err:.2g} is "
+                                 f"{v.z_eos_sigma:+.2f} combined sigma from the bracketed equilibrium z_eq = "
+                                 f"{rule.z_eq:.3f} +- {rule.z_eq_err:.2g} (allowed {rule.eos_sigma:g}): "
+                                 + ("still aging" if v.z > rule.z_eq else "below equilibrium (from above, or ordering?)"))
         if not (1.0 / rule.tau_factor <= v.tau_ratio <= rule.tau_factor):
             v.reasons.append(f"tau_alpha of the last chunk {v.tau_last:.4g} vs {v.tau_earlier:.4g} before it in the "
                              f"window (x{v.tau_ratio:.2f}, allowed x{rule.tau_factor:g} either way): "

@@ -1,0 +1,45 @@
+"""The equilibrium Z(phi) of the pipeline's swap-MC fluid as measured by bracketing
+(`granshear.swapmc.bracket`), and the ``settled-eos-v1`` rule built from it.
+
+The fluid: 3D polydisperse hard spheres, P(D) ~ D^-3, D_min / D_max = 0.45, M = 64 species
+(`grow`'s default), restricted swaps (window 0.2), p_swap = 0.2. A value is entered only where
+chains from below and from above agreed (`BracketResult.passed`); each entry names the chains and
+the result file that show it (benchmarks/results/swapmc_deep.json, docs/swapmc.md "Bracketing").
+At phi <= 0.63 the settled-v2 chains agree with each other and need no bracket (docs/swapmc.md).
+"""
+from __future__ import annotations
+
+import math
+
+from .rule import EOSRule
+
+__all__ = ["BRACKETED_Z", "bracketed_z", "eos_rule"]
+
+#: (n, d, phi, swap_window) -> dict(z, z_err, chains, source): the bracketed equilibrium Z
+BRACKETED_Z: dict = {}
+
+
+def _key(n, d, phi, swap_window):
+    return int(n), int(d), round(float(phi), 6), None if swap_window in (None, 0) else round(float(swap_window), 6)
+
+
+def bracketed_z(n: int, d: int, phi: float, swap_window=0.2) -> dict:
+    """The tabulated bracketed Z at (n, d, phi, swap_window); ValueError naming what is tabulated
+    if there is none (measure it: benchmarks/bench_swapmc_deep.py, chains from below and
+    ``--from-above``, then `bracket`)."""
+    k = _key(n, d, phi, swap_window)
+    if k not in BRACKETED_Z:
+        have = sorted(BRACKETED_Z)
+        raise ValueError(f"no bracketed equilibrium Z for N = {k[0]}, d = {k[1]}, phi = {k[2]}, swap_window = {k[3]} "
+                         f"(tabulated: {have or 'none'}); measure one with benchmarks/bench_swapmc_deep.py (chains "
+                         f"from below and --from-above, agreeing: granshear.swapmc.bracket)")
+    return dict(BRACKETED_Z[k])
+
+
+def eos_rule(n: int, d: int, phi: float, swap_window=0.2, eos_sigma: float = 2.0, **settled) -> EOSRule:
+    """The ``settled-eos-v1`` rule at this state point: `EOSRule` with the tabulated bracketed Z
+    (`bracketed_z`) and ``settled`` passed on to `SettledRule`'s fields."""
+    e = bracketed_z(n, d, phi, swap_window)
+    if not (math.isfinite(e["z"]) and math.isfinite(e["z_err"])):
+        raise ValueError(f"the tabulated bracketed Z at phi = {phi} is not finite: {e}")
+    return EOSRule(z_eq=float(e["z"]), z_eq_err=float(e["z_err"]), eos_sigma=eos_sigma, **settled).validate()

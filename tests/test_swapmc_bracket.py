@@ -1,0 +1,172 @@
+"""Bracketing the equilibrium Z (granshear.swapmc.bracket) and the ``settled-eos-v1`` rule
+(granshear.swapmc.rule.EOSRule, granshear.swapmc.eos).
+
+The chunk-window error against autocorrelated synthetic chunk series (coverage), the bracket's
+verdict on sides that agree and on the measured N = 1000 chains at phi = 0.64 that do not, the
+EOS rule on synthetic chunks (a settled-v2 pass that is still above the bracketed Z is refused,
+and passes once it has come down), and on a real chain (cut early: refused; run on: passed;
+judged against a wrong z_eq: refused with the reason). Bad input: clear errors.
+"""
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from granshear.swapmc import equilibrate_until
+from granshear.swapmc.bracket import ChainWindow, bracket, window_mean
+from granshear.swapmc.chain import assess_stored
+from granshear.swapmc.eos import bracketed_z, eos_rule
+from granshear.swapmc.pressure import bmcsl
+from granshear.swapmc.rule import EOSRule, SettledRule, judge, resolve_rule
+from granshear.store import Store
+
+from test_swapmc_rule import GROWN, _chunks, _z_of
+
+
+# ------------------------------------------------------------------ the window error
+@pytest.mark.parametrize("rho,cover", [(0.0, 0.92), (0.3, 0.87), (0.6, 0.79)])
+def test_window_error_covers_correlated_chunks(rho, cover):
+    """Chunk Z series of 12 chunks with lag-1 correlation rho (AR(1), unit variance) and quoted
+    errors 4x too small (as the blocks inside a chunk give when Z is slower than the blocks): the
+    window's 2-sigma interval holds the true mean in >= ``cover`` of 2000 series (measured 0.94 /
+    0.90 / 0.82; the module docstring states the loss at strong correlation), while the quoted
+    errors alone hold it in < 40 %."""
+    rng = np.random.default_rng(7)
+    n, m = 12, 2000
+    x = lfilter([math.sqrt(1 - rho * rho)], [1.0, -rho], rng.normal(size=(m, n + 50)), axis=1)[:, 50:]
+    quoted = np.full(n, 0.25)
+    hit = naive = 0
+    for z in x:
+        mean, err, r = window_mean(z, quoted, np.ones(n))
+        hit += abs(mean) < 2 * err
+        naive += abs(mean) < 2 * math.sqrt(np.sum((quoted / n) ** 2))
+        assert err >= math.sqrt(np.sum((quoted / n) ** 2)) - 1e-12 and 0.0 <= r <= 0.9
+    assert hit / m >= cover, hit / m
+    assert naive / m < 0.40, naive / m
+
+
+def test_window_mean_is_the_sweeps_weighted_mean():
+    mean, err, r = window_mean([1.0, 2.0, 4.0], [0.1, 0.1, 0.1], [1, 1, 2])
+    assert mean == pytest.approx(2.75) and math.isnan(r)
+    assert err == pytest.approx(max(np.std([1, 2, 4], ddof=1) / math.sqrt(3), 0.1 * math.sqrt(1 + 1 + 4) / 4))
+    # a single chunk: its quoted error
+    assert window_mean([3.0], [0.2], [5]) == (3.0, pytest.approx(0.2), pytest.approx(float("nan"), nan_ok=True))
+
+
+# ------------------------------------------------------------------ the bracket
+def _w(zs, side, err=0.15, label=""):
+    return ChainWindow(tuple(zs), tuple([err] * len(zs)), tuple([1e6] * len(zs)), side, label)
+
+
+def test_bracket_closes_when_the_sides_agree():
+    b = bracket([_w([33.2, 33.0, 33.3, 33.1], "below", label="b"), _w([33.0, 33.2, 33.1], "above", label="a")])
+    assert b.passed and b.reasons == [] and "bracket closed" in b.message
+    assert min(b.z_below, b.z_above) <= b.z <= max(b.z_below, b.z_above)
+    assert b.z_err >= abs(b.z_above - b.z_below) / 2 and abs(b.sigma) <= 2.0
+    assert b.scalars()["passed"] is True and len(b.scalars()["windows"]) == 2
+
+
+def test_bracket_refuses_the_measured_open_bracket_at_phi_064():
+    """The N = 1000, phi = 0.64 chains (benchmarks/results/swapmc_deep.json, settled windows):
+    two from below passed settled-v2 at 33.86 and 33.71, the one from above at 33.14 -> open,
+    the side from below above the other by > 4 combined sigma."""
+    below = [ChainWindow.from_chunks([dict(z=z, z_err=e, sweeps=s) for z, e, s in rows], "below", lab) for rows, lab in (
+        ([(34.07, 0.22, 2.4e6), (33.81, 0.22, 1.73e6), (33.72, 0.15, 1.73e6), (33.85, 0.28, 2.48e6)], "grown s0"),
+        ([(33.73, 0.19, 1.72e6), (33.90, 0.15, 1.72e6), (33.51, 0.12, 1.38e6)], "ladder s0"))]
+    above = ChainWindow.from_chunks([dict(compressibility=z, compressibility_error=e, sweeps=s) for z, e, s in
+                                     [(32.98, 0.17, 2.01e6), (33.29, 0.25, 1.16e6), (33.15, 0.27, 1.3e6)]], "above")
+    b = bracket(below + [above])
+    assert not b.passed and b.sigma < -4.0 and "the sides disagree" in b.message and "still aging" in b.message
+    assert b.chains_below == 2 and b.chains_above == 1
+
+
+def test_bracket_needs_both_sides_and_enough_chunks():
+    b = bracket([_w([33.0] * 3, "below")])
+    assert not b.passed and "no chain from above" in b.message and math.isnan(b.z)
+    b = bracket([_w([33.0] * 3, "below"), _w([33.0, 33.1], "above", label="short")])
+    assert not b.passed and "['short'] have fewer than min_chunks = 3" in b.message
+
+
+@pytest.mark.parametrize("kw,match", [(dict(sigma=0.0), r"sigma .* \(0, 10\]"), (dict(sigma=float("nan")), "sigma"),
+                                      (dict(min_chunks=1), "min_chunks .* >= 2"), (dict(min_chunks=2.5), "min_chunks")])
+def test_bracket_parameters_are_validated(kw, match):
+    with pytest.raises(ValueError, match=match):
+        bracket([_w([33.0] * 3, "below"), _w([33.0] * 3, "above")], **kw)
+
+
+def test_chain_window_bad_input():
+    with pytest.raises(ValueError, match="side must be one of"):
+        _w([1.0, 2.0], "left")
+    with pytest.raises(ValueError, match="finite"):
+        ChainWindow((1.0, float("nan")), (0.1, 0.1), (1, 1), "below")
+    with pytest.raises(ValueError, match="one length"):
+        ChainWindow((1.0, 2.0), (0.1,), (1, 1), "below")
+    with pytest.raises(ValueError, match="no chunks from chunk 5"):
+        ChainWindow.from_chunks([dict(z=1.0, z_err=0.1, sweeps=1)], "below", first=5)
+    with pytest.raises(ValueError, match="ChainWindow objects"):
+        bracket([(33.0, 0.1)])
+
+
+# ------------------------------------------------------------------ the settled-eos-v1 rule
+@pytest.mark.parametrize("kw,match", [(dict(), "z_eq .* bracketed"), (dict(z_eq=0.5, z_eq_err=0.1), "z_eq"),
+                                      (dict(z_eq=20.0), "z_eq_err"), (dict(z_eq=20.0, z_eq_err=-0.1), "z_eq_err"),
+                                      (dict(z_eq=20.0, z_eq_err=0.1, eos_sigma=0.0), r"eos_sigma .* \(0, 10\]"),
+                                      (dict(z_eq=20.0, z_eq_err=0.1, min_chunks=2), "min_chunks")])
+def test_eos_rule_parameters_are_validated(kw, match):
+    with pytest.raises(ValueError, match=match):
+        EOSRule(**kw).validate()
+
+
+def test_eos_rule_names_and_table():
+    r = EOSRule(z_eq=20.0, z_eq_err=0.1)
+    assert resolve_rule(r.params()) == r and r.params()["name"] == "settled-eos-v1" and r.params()["z_eq"] == 20.0
+    assert resolve_rule("settled-v2") == SettledRule()
+    with pytest.raises(ValueError, match="needs the bracketed equilibrium Z"):
+        resolve_rule("settled-eos-v1")
+    with pytest.raises(ValueError, match="no bracketed equilibrium Z for N = 1000, d = 3, phi = 0.9"):
+        bracketed_z(1000, 3, 0.9)
+    with pytest.raises(ValueError, match="no bracketed equilibrium Z"):
+        eos_rule(1000, 3, 0.9)
+
+
+def test_eos_rule_refuses_a_flat_window_above_the_bracket_until_it_comes_down():
+    c, b = _chunks([20.6, 20.5, 20.6, 20.5], [1000] * 4, noise=0.1)
+    assert judge(c, b, SettledRule(), 3.0, _z_of).passed  # (settled-v2 passes it)
+    v = judge(c, b, EOSRule(z_eq=20.0, z_eq_err=0.05), 3.0, _z_of)
+    assert not v.passed and v.z_eos_sigma > 2 and "from the bracketed equilibrium z_eq = 20.000" in v.message
+    assert "still aging" in v.message
+    # the same chain, run on: Z comes down to the bracketed value; a later window passes
+    c, b = _chunks([20.6, 20.5, 20.6, 20.5, (20.3, 20.05), 20.0, 20.0, 20.0], [1000] * 8, noise=0.1)
+    v = judge(c, b, EOSRule(z_eq=20.0, z_eq_err=0.05), 3.0, _z_of)
+    assert v.passed and v.settled_chunk >= 5 and abs(v.z_eos_sigma) <= 2.0 and "bracketed z_eq" in v.message
+    # below the bracket (from above, or ordering): refused and said so
+    v = judge(c, b, EOSRule(z_eq=21.0, z_eq_err=0.05), 3.0, _z_of)
+    assert not v.passed and "below equilibrium" in v.message
+
+
+def test_real_chain_cut_early_is_refused_run_on_passes_and_a_wrong_z_eq_is_refused(tmp_path):
+    """N = 64, phi = 0.60 (3D), the grown state: with z_eq = BMCSL (where settled-v2 chains agree
+    with it, docs/swapmc.md) the chain cut after two chunks is refused; the same chain run on
+    passes with its window's Z within eos_sigma of z_eq; the stored chain judged against a z_eq
+    1.5 lower is refused as still aging, and the chain's own record is not changed by it."""
+    n, phi, seed = 64, 0.60, 3
+    from granshear.swapmc import grow
+
+    ref = float(bmcsl(phi, grow(n, 3, phi, seed=seed).diameters))
+    rule = EOSRule(z_eq=ref, z_eq_err=0.3)
+    early = equilibrate_until(n, 3, phi, 3.0, seed=seed, rule=rule, max_sweeps=3000, **GROWN)
+    assert not early.success and early.verdict is not None and "NOT equilibrated (settled-eos-v1)" in early.message
+    st = Store(tmp_path / "c.h5")
+    full = equilibrate_until(n, 3, phi, 3.0, seed=seed, rule=rule, max_sweeps=3_000_000, store=st, run_name="c", **GROWN)
+    v = full.verdict
+    assert full.success and v.passed and abs(v.z_eos_sigma) <= 2.0 and v.z_chunks_err >= v.z_err
+    assert "bracketed z_eq" in full.message
+    before = st.run_attrs("c")["result"]
+    wrong = assess_stored(st, "c", rule=EOSRule(z_eq=ref - 1.5, z_eq_err=0.05))
+    assert not wrong.passed and "still aging" in wrong.message
+    assert st.run_attrs("c")["result"] == before
+    # (the stored chain resumes only under its own rule)
+    with pytest.raises(ValueError, match="rule"):
+        equilibrate_until(n, 3, phi, 3.0, seed=seed, rule="settled-v2", max_sweeps=3_000_000, store=st, run_name="c",
+                          **GROWN)
