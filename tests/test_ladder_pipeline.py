@@ -122,3 +122,37 @@ def test_only_selects_preparations_and_their_rungs(fig3, tmp_path, capsys):
         fig3.main(["--preset", "deep", "--only", "prep_phig0.65_s0", "--out", str(tmp_path / "a")])
     with pytest.raises(SystemExit, match="matches no preparation"):
         fig3.main(["--preset", "deep", "--prepare-only", "--only", "prep_phig0.7*", "--out", str(tmp_path / "b")])
+
+
+def test_fig3_group_eq_rule(fig3, tmp_path, monkeypatch):
+    """groups[].eq_rule = 'settled-eos-v1': refused where no bracketed Z is tabulated (naming the
+    key); with one, its preparations are their own (key suffix _eos), judged by the EOS rule, and
+    a ladder rung below is the one with the same rule where the run makes it, else the plain one."""
+    from granshear.swapmc import eos
+
+    g = dict(phi_g=[0.52], p0=[1e-2], seeds=[0, 1], sweeps=[2000], max_sweeps=[200_000], ladder_from=[0.50],
+             shared_jamming=False, eq_rule="settled-eos-v1")
+    p = dict(fig3.PRESETS["deep"], n=64, phi_g=[0.50], samples=1, sweeps=2000, min_tau=3.0, p0=[1e-2], step=5e-4,
+             groups=[g])
+    with pytest.raises(SystemExit, match=r"groups\[0\]\.eq_rule .*no bracketed equilibrium Z for N = 64"):
+        fig3.tasks_for(p)
+    with pytest.raises(SystemExit, match=r"groups\[0\]\.eq_rule"):
+        fig3.tasks_for(dict(p, groups=[dict(g, eq_rule="settled-v9")]))
+    # (a fluid state point, where settled-v2 chains agree with BMCSL: BMCSL stands in for the bracket)
+    from granshear.swapmc import grow
+    from granshear.swapmc.pressure import bmcsl
+
+    z = float(bmcsl(0.52, grow(64, 3, 0.52, seed=0).diameters))
+    monkeypatch.setitem(eos.BRACKETED_Z, (64, 3, 0.52, 0.2), dict(z=z, z_err=0.3, chains=["test"], source="test"))
+    tasks = fig3.tasks_for(p)
+    eos_tasks = [t for t in tasks if t["phi_g"] == 0.52]
+    assert [fig3.prep_key(t) for t in eos_tasks] == ["prep_phig0.52_s0_eos"]
+    assert fig3.rung_below(eos_tasks[0], lambda k: False) == "prep_phig0.5_s0"
+    assert fig3.rung_below(dict(eos_tasks[0], ladder_from=0.52), lambda k: k.endswith("_eos")) == "prep_phig0.52_s0_eos"
+    got = fig3.with_shared_preps(tasks, tmp_path / "run", lambda fn, ts, where, name: [
+        fn(t, Path(where) / f"{t['key']}.h5") for t in ts])
+    t = [u for u in got if u["phi_g"] == 0.52][0]
+    assert t["prep"].endswith("prep_phig0.52_s0_eos.h5") and t["ladder_prep"].endswith("prep_phig0.5_s0.h5")
+    a = Store(t["prep"], create=False).run_attrs("swapmc")
+    assert a["params"]["rule"]["name"] == "settled-eos-v1" and a["params"]["rule"]["z_eq"] == z
+    assert a["result"]["status"] == 0, a["result"]["message"]

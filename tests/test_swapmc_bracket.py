@@ -170,3 +170,35 @@ def test_real_chain_cut_early_is_refused_run_on_passes_and_a_wrong_z_eq_is_refus
     with pytest.raises(ValueError, match="rule"):
         equilibrate_until(n, 3, phi, 3.0, seed=seed, rule="settled-v2", max_sweeps=3_000_000, store=st, run_name="c",
                           **GROWN)
+
+
+# ------------------------------------------------------------------ the pipeline's eq_rule
+def test_pipeline_eq_rule(tmp_path, monkeypatch):
+    """A preparation with eq_rule = 'settled-eos-v1' is judged against the tabulated bracketed Z
+    (here a fluid state point, N = 64, phi = 0.50, entered from a settled-v2 preparation of the
+    same state point with another seed); it records the rule and its z_eq; without a table entry,
+    or with eq_rule on a store whose chain has another rule, the task is refused and says why."""
+    from granshear.pipeline import prepare_task
+    from granshear.swapmc import eos
+
+    T = dict(n=64, d=3, phi_g=0.50, sweeps=2000, swap_window=0.2, min_tau=3.0, max_sweeps=200_000)
+    ref = prepare_task(dict(T, seed=1, key="r"), tmp_path / "ref.h5")
+    v = ref["swapmc_verdict"]
+    with pytest.raises(ValueError, match="no bracketed equilibrium Z for N = 64, d = 3, phi = 0.5"):
+        prepare_task(dict(T, seed=0, eq_rule="settled-eos-v1", key="p"), tmp_path / "p.h5")
+    assert not (tmp_path / "p.h5").exists() or not Store(tmp_path / "p.h5", create=False).has_run("swapmc")
+    monkeypatch.setitem(eos.BRACKETED_Z, (64, 3, 0.5, 0.2), dict(z=v["z"], z_err=max(v["z_chunks_err"], 0.05),
+                                                                  chains=["test"], source="test"))
+    s = prepare_task(dict(T, seed=0, eq_rule="settled-eos-v1", key="p"), tmp_path / "p.h5")
+    assert s["swapmc_rule"] == "settled-eos-v1" and s["lasted_many_tau"]
+    assert abs(s["swapmc_verdict"]["z_eos_sigma"]) <= 2.0
+    rule = Store(tmp_path / "p.h5", create=False).run_attrs("swapmc")["params"]["rule"]
+    assert rule["name"] == "settled-eos-v1" and rule["z_eq"] == pytest.approx(v["z"])
+    # the settled-v2 store asked for the EOS rule: refused (a stored chain keeps its rule)
+    with pytest.raises(ValueError, match="eq_rule"):
+        prepare_task(dict(T, seed=1, eq_rule="settled-eos-v1", key="r"), tmp_path / "ref.h5")
+    for bad, words in (("settled-v9", "eq_rule must be None"), ):
+        with pytest.raises(ValueError, match=words):
+            prepare_task(dict(T, seed=0, eq_rule=bad, key="x"), tmp_path / "x.h5")
+    with pytest.raises(ValueError, match="eq_rule needs min_tau"):
+        prepare_task(dict(T, seed=0, min_tau=None, eq_rule="settled-v2", key="y"), tmp_path / "y.h5")

@@ -309,7 +309,17 @@ def prep_key(t: dict) -> str:
     with ``shared_jamming``, its quench's jamming search), or a random start's search alone."""
     if t["phi_g"] is None:
         return f"prep_random_s{t['seed']}"
-    return f"prep_phig{t['phi_g']:g}_s{t['seed']}"
+    # (a chain judged by the bracketed-EOS rule is another preparation than the settled-v2 one)
+    return f"prep_phig{t['phi_g']:g}_s{t['seed']}" + ("_eos" if t.get("eq_rule") == "settled-eos-v1" else "")
+
+
+def rung_below(t: dict, exists) -> str:
+    """The prep key of the rung a ladder preparation ``t`` starts from: the preparation at
+    (ladder_from, seed) with the same eq_rule where ``exists(key)`` (this run makes it or holds it
+    finished), else the one without eq_rule."""
+    same = prep_key(dict(phi_g=t["ladder_from"], seed=t["seed"], eq_rule=t.get("eq_rule")))
+    plain = prep_key(dict(phi_g=t["ladder_from"], seed=t["seed"]))
+    return same if same == plain or exists(same) else plain
 
 
 def with_shared_preps(tasks: list, out: Path, run) -> list:
@@ -331,7 +341,7 @@ def with_shared_preps(tasks: list, out: Path, run) -> list:
         return dict({k: t[k] for k in keys if k in t}, key=prep_key(t))
 
     def below(t):  # (the prep key of the rung a ladder preparation starts from)
-        return prep_key(dict(phi_g=t["ladder_from"], seed=t["seed"]))
+        return rung_below(t, lambda k: k in by_key or sample_is_complete(out / "prep" / f"{k}.h5", "sample"))
 
     todo = {}
     for t in tasks:
@@ -373,10 +383,10 @@ def with_shared_preps(tasks: list, out: Path, run) -> list:
 
 def _is_rung_of(t: dict, tasks: list, chosen: set) -> bool:
     """True if task ``t``'s preparation is a ladder rung (at any depth) below one in ``chosen``."""
-    below = {}
+    below, keys = {}, {prep_key(u) for u in tasks if u.get("phi_g") is not None}
     for u in tasks:
         if u.get("ladder_from") is not None:
-            below[prep_key(u)] = prep_key(dict(phi_g=u["ladder_from"], seed=u["seed"]))
+            below[prep_key(u)] = rung_below(u, keys.__contains__)
     need, todo = set(), list(chosen)
     while todo:
         k = below.get(todo.pop())
@@ -462,7 +472,8 @@ def tasks_for(p: dict) -> list:
                     if pg is not None:  # (a random start has no swap MC: its keys keep their defaults)
                         t.update(sweeps=g["sweeps"][pg], swap_window=p.get("swap_window"), **chain,
                                  **({"max_sweeps": g["max_sweeps"][pg]} if g["max_sweeps"].get(pg) else {}),
-                                 **({"ladder_from": g["ladder_from"][pg]} if g["ladder_from"].get(pg) else {}))
+                                 **({"ladder_from": g["ladder_from"][pg]} if g["ladder_from"].get(pg) else {}),
+                                 **({"eq_rule": g["eq_rule"]} if g["eq_rule"] else {}))
                     elif g.get("phi_start") is not None:
                         t["phi_start"] = g["phi_start"]
                     if g["snapshot_strains"]:
@@ -525,6 +536,9 @@ GROUP_KEYS = {
     "ladder_from": "the compression ladder: one packing fraction or one per phi_g, each below its phi_g: the "
                    "chain starts from the equilibrated preparation of the same seed at that phi_g, compressed "
                    "(needs min_tau; default: grown at phi_g)",
+    "eq_rule": "the swap-MC chains' equilibration rule: 'settled-v2' or 'settled-eos-v1' (settled-v2 and Z agreeing "
+               "with the bracketed equilibrium Z tabulated in granshear.swapmc.eos for each phi_g; its preparations are "
+               "named prep_phig<phi_g>_s<seed>_eos; needs min_tau; default: the pipeline's settled-v2)",
 }
 
 
@@ -617,6 +631,19 @@ def group_specs(p: dict, sweeps: dict, steps: dict, mins: dict) -> list:
             lf = per(i, "ladder_from", g["ladder_from"], pgs, False)
             if not all(0 < lf[x] < x for x in pgs) or not p.get("min_tau"):
                 fail(i, "ladder_from", g["ladder_from"])
+        er = g.get("eq_rule")
+        if er is not None:
+            from granshear.pipeline import EQ_RULES
+            from granshear.swapmc.eos import bracketed_z
+
+            if random or er not in EQ_RULES or not p.get("min_tau"):
+                fail(i, "eq_rule", er)
+            if er == "settled-eos-v1":
+                for x in pgs:
+                    try:
+                        bracketed_z(p["n"], p["d"], x, p.get("swap_window"))
+                    except ValueError as e:
+                        fail(i, "eq_rule", er, f"a rule whose bracketed Z is tabulated at every phi_g of the group ({e})")
         ms = g.get("max_strain", p["max_strain"])
         if not number(ms):
             fail(i, "max_strain", ms)
@@ -652,7 +679,7 @@ def group_specs(p: dict, sweeps: dict, steps: dict, mins: dict) -> list:
             fail(i, "p0", g["p0"], "a p0 of the grid where aqs_minimizer is one per p0 (the group takes the grid's)")
         out.append(dict(phi_g=pgs, p0=p0s, seeds=(int(seeds[0]), int(seeds[1])), sweeps=sw, max_sweeps=mx,
                         max_strain=float(ms), step=st, snapshot_strains=[float(x) for x in snaps],
-                        shared_jamming=sj, phi_start=g.get("phi_start"), ladder_from=lf,
+                        shared_jamming=sj, phi_start=g.get("phi_start"), ladder_from=lf, eq_rule=er,
                         aqs_minimizer={x: None if mins.get(x, p.get("aqs_minimizer")) == "fire"
                                        else mins.get(x, p.get("aqs_minimizer")) for x in p0s}))
     return out

@@ -23,7 +23,7 @@ SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
     max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None, aqs_maxiter=None, checkpoint_every=None,
-    quench_checkpoint_every=None, shared_jamming=None, ladder_from=None, ladder_prep=None,
+    quench_checkpoint_every=None, shared_jamming=None, ladder_from=None, ladder_prep=None, eq_rule=None,
 )
 # NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
 # `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
@@ -54,6 +54,9 @@ SAMPLE_DEFAULTS = dict(
 # once per start, in the preparation's store (task key prep) or else in the sample's, as run
 # SEARCH_RUN, and the quench goes on from it: bit for bit the same quench, `granshear.jamming_search`)
 # is part of the sample's identity, recorded only when set, like the others.
+# eq_rule (None = a new chain is judged by EQ_RULE; 'settled-eos-v1' = by settled-v2 *and* Z agreeing
+# with the bracketed equilibrium Z tabulated in granshear.swapmc.eos, EQ_RULES) is part of the
+# preparation's identity, recorded only when set, like the others; a stored chain keeps its rule.
 # ladder_from (None = the chain starts from `granshear.swapmc.grow` at phi_g; a packing fraction
 # below phi_g = the compression ladder: the chain starts from `granshear.swapmc.compress` of the
 # equilibrated final state of the preparation at ladder_from with the same seed, read from the
@@ -61,7 +64,7 @@ SAMPLE_DEFAULTS = dict(
 # identity (PREP_KEYS), recorded only when set, like the others; the chain records its start's
 # digest. Above phi ~ 0.63 it is far cheaper than ageing out of the grown state (docs/swapmc.md).
 OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter", "checkpoint_every",
-                 "quench_checkpoint_every", "shared_jamming", "ladder_from", "ladder_prep")
+                 "quench_checkpoint_every", "shared_jamming", "ladder_from", "ladder_prep", "eq_rule")
 #: task keys that bound the effort only, never the result: not compared with a stored sample
 BUDGET_KEYS = ("aqs_maxiter", "max_sweeps")
 # NOTE: max_sweeps (a min_tau chain's bound) is a budget too: a chain is the same chain whatever
@@ -73,6 +76,10 @@ STATIONARY_SIGMA = 3.0
 #: the equilibration rule of a new min_tau preparation (`granshear.swapmc.rule`, defaults); a
 #: stored chain is resumed and judged by the rule it was made with (`_chain_rule`)
 EQ_RULE = "settled-v2"
+#: the values of task key ``eq_rule`` (None: EQ_RULE for a new chain): 'settled-eos-v1' judges a
+#: new chain by `granshear.swapmc.rule.EOSRule` with the bracketed equilibrium Z tabulated for its
+#: (n, d, phi_g, swap_window) in `granshear.swapmc.eos` (none tabulated: ValueError at the task)
+EQ_RULES = ("settled-v2", "settled-eos-v1")
 #: default bound on a min_tau preparation's sweeps, in units of ``sweeps``
 MAX_SWEEPS_FACTOR = 8
 
@@ -82,7 +89,7 @@ def _recorded(t: dict) -> dict:
     return {k: v for k, v in t.items() if not (k in OPTIONAL_NONE and v is None)}
 #: the task keys that fix the swap-MC preparation (samples equal in these share one state)
 PREP_KEYS = ("n", "d", "phi_g", "sweeps", "seed", "swap_fraction", "swap_window", "min_tau", "max_sweeps",
-             "ladder_from")
+             "ladder_from", "eq_rule")
 #: task keys that say where something is, not what it is: never compared with a stored record
 LOCATION_KEYS = ("prep", "ladder_prep", "source")
 #: the task keys that fix the shared jamming search of a ``shared_jamming`` preparation beside
@@ -156,14 +163,35 @@ def _max_sweeps(t: dict) -> int:
     return int(t["max_sweeps"]) if t["max_sweeps"] is not None else MAX_SWEEPS_FACTOR * int(t["sweeps"])
 
 
-def _chain_rule(st):
+def _check_eq_rule(t: dict):
+    """``eq_rule``: None or one of `EQ_RULES`, with min_tau (a chain judged by its rule) and, for
+    'settled-eos-v1', a bracketed Z tabulated at the task's state point; ValueError otherwise."""
+    v = t.get("eq_rule")
+    if v is None:
+        return
+    if v not in EQ_RULES:
+        raise ValueError(f"eq_rule must be None (the default, {EQ_RULE!r}) or one of {list(EQ_RULES)}, got {v!r}")
+    if t.get("min_tau") is None or t["phi_g"] is None:
+        raise ValueError("eq_rule needs min_tau and phi_g: it is the rule that judges a swap-MC chain")
+    if v == "settled-eos-v1":
+        from .swapmc.eos import eos_rule
+
+        eos_rule(int(t["n"]), int(t["d"]), float(t["phi_g"]), t["swap_window"])
+
+
+def _chain_rule(st, t: Optional[dict] = None):
     """The rule of the min_tau chain in store ``st``: its own if one is stored (None = legacy,
-    chains made before the rule was recorded), else `EQ_RULE`'s params."""
+    chains made before the rule was recorded), else the task's ``eq_rule`` (settled-eos-v1: with
+    the tabulated bracketed Z) or `EQ_RULE`, as params."""
     if st is not None and st.has_run("swapmc") and st.run_attrs("swapmc").get("kind") == "swapmc_chain":
         return st.run_attrs("swapmc")["params"].get("rule")
     from .swapmc.rule import resolve_rule
 
-    return resolve_rule(EQ_RULE).params()
+    if t is not None and t.get("eq_rule") == "settled-eos-v1":
+        from .swapmc.eos import eos_rule
+
+        return eos_rule(int(t["n"]), int(t["d"]), float(t["phi_g"]), t["swap_window"]).params()
+    return resolve_rule((t or {}).get("eq_rule") or EQ_RULE).params()
 
 
 def _rule_kw(rule) -> dict:
@@ -176,7 +204,7 @@ def _swapmc_params(t: dict, st=None) -> dict:
     if t.get("min_tau") is not None:
         return dict(n=int(t["n"]), d=int(t["d"]), phi=float(t["phi_g"]), seed=int(t["seed"]),
                     min_tau=float(t["min_tau"]), swap_fraction=float(t["swap_fraction"]), swap_window=t["swap_window"],
-                    first_sweeps=int(t["sweeps"]), max_sweeps=_max_sweeps(t), **_rule_kw(_chain_rule(st)))
+                    first_sweeps=int(t["sweeps"]), max_sweeps=_max_sweeps(t), **_rule_kw(_chain_rule(st, t)))
     return dict(n=int(t["n"]), d=int(t["d"]), phi=float(t["phi_g"]), sweeps=int(t["sweeps"]), seed=int(t["seed"]),
                 swap_fraction=float(t["swap_fraction"]), swap_window=t["swap_window"])
 
@@ -229,7 +257,7 @@ def _equilibrate_into(st, t: dict):
     equilibrate_until(t["n"], t["d"], float(t["phi_g"]), float(t["min_tau"]), int(t["seed"]),
                       swap_fraction=t["swap_fraction"], swap_window=t["swap_window"], first_sweeps=int(t["sweeps"]),
                       max_sweeps=_max_sweeps(t), store=st, run_name="swapmc", checkpoint_every=every,
-                      **_rule_kw(_chain_rule(st)), **({"start": _ladder_start(t)} if t.get("ladder_from") else {}))
+                      **_rule_kw(_chain_rule(st, t)), **({"start": _ladder_start(t)} if t.get("ladder_from") else {}))
     return _swapmc_start(st, t)
 
 
@@ -310,6 +338,7 @@ def prepare_task(task: dict, path) -> dict:
     t.update({k: v for k, v in task.items() if k != "key"})
     _check_shared_jamming(t)
     _check_ladder(t)
+    _check_eq_rule(t)
     if t["phi_g"] is None and not t["shared_jamming"]:
         raise ValueError("prepare_task needs phi_g (a swap-MC preparation) or shared_jamming=True (the jamming "
                          "search of a random start)")
@@ -344,6 +373,11 @@ def _check_swapmc(st, t: dict):
     if t["phi_g"] is not None and st.has_run("swapmc"):
         st.require_params("swapmc", _swapmc_params(t, st), kind=_swapmc_kind(t), only_stored=True,
                           ignore=("max_sweeps",))  # (a budget: `_record_chain`)
+        stored = (st.run_attrs("swapmc")["params"].get("rule") or {}).get("name", "legacy")
+        if t.get("eq_rule") is not None and stored != t["eq_rule"]:
+            raise ValueError(f"{st.path}: run 'swapmc' is a chain judged by rule {stored!r}, the task asks for eq_rule = "
+                             f"{t['eq_rule']!r}: a stored chain is judged only by its own rule; give the preparation "
+                             "another store (prep) or leave eq_rule out")
         if not _start_matches(st, t):
             start = (st.run_attrs("swapmc")["params"].get("start") or {}).get("phi_from")
             raise ValueError(f"{st.path}: run 'swapmc' started from " + ("the grown state" if start is None else
@@ -474,6 +508,7 @@ def sample_task(task: dict, path) -> dict:
             raise ValueError(f"{what} or an integer >= 1, got {v!r}")
     _check_shared_jamming(t)
     _check_ladder(t)
+    _check_eq_rule(t)
     if t["aqs_minimizer"] is not None:
         from .minimizers import MINIMIZERS
         if t["aqs_minimizer"] not in MINIMIZERS:
