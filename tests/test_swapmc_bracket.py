@@ -202,3 +202,23 @@ def test_pipeline_eq_rule(tmp_path, monkeypatch):
             prepare_task(dict(T, seed=0, eq_rule=bad, key="x"), tmp_path / "x.h5")
     with pytest.raises(ValueError, match="eq_rule needs min_tau"):
         prepare_task(dict(T, seed=0, min_tau=None, eq_rule="settled-v2", key="y"), tmp_path / "y.h5")
+
+
+def test_between_chain_scatter_widens_the_errors_but_not_the_sides_difference():
+    """Three chains from below whose means scatter far beyond their own errors (Z correlated
+    beyond each chain's blocks): the DerSimonian-Laird tau^2 within the side widens every
+    window's error, so a chain from above 2 own-sigma away is within the bracket; the sides'
+    difference itself never enters tau^2 (one chain per side: tau^2 = 0, strict)."""
+    from granshear.swapmc.bracket import excess_variance
+
+    below = [_w([z] * 6, "below", err=0.1) for z in (33.3, 33.6, 33.9)]
+    above = _w([33.3] * 6, "above", err=0.1)
+    b = bracket(below + [above])
+    e = below[0].mean()[1]
+    assert b.between > 0.2 and b.between == pytest.approx(math.sqrt(excess_variance([([33.3, 33.6, 33.9], [e] * 3)])))
+    assert b.passed and b.z_above_err == pytest.approx(math.hypot(e, b.between))
+    # one chain per side: no tau^2; the same gap is then refused
+    b1 = bracket([below[1], above])
+    assert b1.between == 0.0 and not b1.passed
+    # tau^2 of means within their errors is 0; of a side with a single chain, 0
+    assert excess_variance([([1.0, 1.01, 0.99], [0.1] * 3)]) == 0.0 and excess_variance([([1.0], [0.1])]) == 0.0

@@ -16,8 +16,18 @@ from >= 4 chunks): chunk-to-chunk scatter, not the blocks inside a chunk, is wha
 Coverage of the 2-sigma interval, measured on AR(1) chunk series (tests/test_swapmc_bracket.py):
 0.94 / 0.90 / 0.82 for lag-1 correlation 0 / 0.3 / 0.6 with 12 chunks (0.92 / 0.86 / 0.74 with
 6): few strongly correlated chunks cannot give a reliable error, so chunks should last several
-tau_alpha and the bracket (two sides that must agree) is the safeguard; r is reported. Several chains of one side: inverse-variance mean,
-error the larger of the combined one and their scatter / sqrt(chains).
+tau_alpha and the bracket (two sides that must agree) is the safeguard; r is reported.
+
+Several chains: each side's Z is the inverse-variance mean of its chains, the errors those of a
+random-effects combination: the excess variance of the chains' means over their own errors
+*within* each side (DerSimonian & Laird, Control. Clin. Trials 7, 177 (1986), pooled over the
+sides: tau^2 = max(0, (Q - df) / sum_sides (S1 - S2 / S1)), Q the weighted squared deviations
+from each side's mean, df = chains - sides, S1, S2 the sums of a side's weights and of their
+squares) is added to every window's error squared. Within a side only: the difference between
+the sides is what is tested and must not widen its own error; with one chain per side tau^2 = 0. At phi =
+0.64 (N = 1000) the chains' means scatter by ~0.25 against errors of 0.07-0.13 from inside each
+chain: Z is correlated beyond even a chain's blocking (its blocking error has not reached a
+plateau at 10 blocks of 2e6 sweeps), and the scatter between chains is what measures that.
 
     from granshear.swapmc.bracket import ChainWindow, bracket
     b = bracket([ChainWindow.from_store("below.h5", "chain0", "below"),
@@ -32,7 +42,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["ChainWindow", "BracketResult", "bracket", "window_mean"]
+__all__ = ["ChainWindow", "BracketResult", "bracket", "window_mean", "excess_variance"]
 
 SIDES = ("below", "above")
 
@@ -138,7 +148,8 @@ class BracketResult:
     sigma : (z_above - z_below) / hypot(errors) (a closed bracket: |sigma| small; an open one from
         aging chains: sigma < 0, the side from below still higher)
     threshold : the allowed |sigma|; reasons : why not passed; windows : (label, side, Z, err, chunks,
-        lag-1 correlation of the chunks' Z)
+        lag-1 correlation of the chunks' Z); between : the between-chain standard deviation sqrt(tau^2)
+        (within the sides) added to every window's error (0 with one chain per side)
     """
 
     passed: bool
@@ -154,11 +165,13 @@ class BracketResult:
     chains_above: int
     reasons: list = field(default_factory=list)
     windows: list = field(default_factory=list)
+    between: float = 0.0
 
     @property
     def message(self) -> str:
         sides = (f"from below {self.z_below:.3f} +- {self.z_below_err:.2g} ({self.chains_below} chain(s)), from above "
-                 f"{self.z_above:.3f} +- {self.z_above_err:.2g} ({self.chains_above})")
+                 f"{self.z_above:.3f} +- {self.z_above_err:.2g} ({self.chains_above}); between-chain sd "
+                 f"{self.between:.2g}")
         if self.passed:
             return f"bracket closed: Z = {self.z:.3f} +- {self.z_err:.2g} ({sides}: {self.sigma:+.2f} sigma)"
         return "bracket NOT closed: " + "; ".join(self.reasons)
@@ -170,21 +183,35 @@ class BracketResult:
         return dict(passed=self.passed, z=c(self.z), z_err=c(self.z_err), z_below=c(self.z_below),
                     z_below_err=c(self.z_below_err), z_above=c(self.z_above), z_above_err=c(self.z_above_err),
                     sigma=c(self.sigma), threshold=self.threshold, chains_below=self.chains_below,
-                    chains_above=self.chains_above, reasons=list(self.reasons), message=self.message,
+                    chains_above=self.chains_above, between=self.between, reasons=list(self.reasons),
+                    message=self.message,
                     windows=[list(w) for w in self.windows])
 
 
-def _side(windows):
+def excess_variance(groups) -> float:
+    """DerSimonian-Laird between-chain variance tau^2, pooled over ``groups`` (each a pair of
+    arrays: means and their errors; deviations from each group's own mean); 0 without a group of
+    two or more."""
+    q = df = den = 0.0
+    for z, e in groups:
+        z, e = np.asarray(z, float), np.asarray(e, float)
+        if len(z) < 2:
+            continue
+        w = 1 / e**2
+        zm = float(np.sum(w * z) / np.sum(w))
+        q += float(np.sum(w * (z - zm) ** 2))
+        df += len(z) - 1
+        s1, s2 = float(np.sum(w)), float(np.sum(w**2))
+        den += s1 - s2 / s1
+    return max(0.0, (q - df) / den) if df > 0 else 0.0
+
+
+def _side(windows, tau2):
     ms = [w.mean() for w in windows]
     z = np.array([m[0] for m in ms])
-    e = np.array([m[1] for m in ms])
-    if np.any(e <= 0):
-        raise ValueError("a chain window has a zero error: give chunks with their quoted errors")
-    zm = float(np.sum(z / e**2) / np.sum(1 / e**2))
-    err = float(1 / math.sqrt(np.sum(1 / e**2)))
-    if len(z) > 1:
-        err = max(err, float(np.std(z, ddof=1) / math.sqrt(len(z))))
-    return zm, err
+    e2 = np.array([m[1] for m in ms]) ** 2 + tau2
+    zm = float(np.sum(z / e2) / np.sum(1 / e2))
+    return zm, float(1 / math.sqrt(np.sum(1 / e2)))
 
 
 def bracket(windows: Sequence[ChainWindow], sigma: float = 2.0, min_chunks: int = 3) -> BracketResult:
@@ -204,10 +231,14 @@ def bracket(windows: Sequence[ChainWindow], sigma: float = 2.0, min_chunks: int 
         reasons.append(f"chain window(s) {short} have fewer than min_chunks = {min_chunks} chunks")
     by = {s: [w for w in windows if w.side == s and w.chunks >= min_chunks] for s in SIDES}
     nan = float("nan")
+    used = by["below"] + by["above"]
+    if any(w.mean()[1] <= 0 for w in used):
+        raise ValueError("a chain window has a zero error: give chunks with their quoted errors")
+    tau2 = excess_variance([([w.mean()[0] for w in by[s]], [w.mean()[1] for w in by[s]]) for s in SIDES])
     res = {}
     for s in SIDES:
         if by[s]:
-            res[s] = _side(by[s])
+            res[s] = _side(by[s], tau2)
         else:
             res[s] = (nan, nan)
             reasons.append(f"no chain from {s} with >= {min_chunks} chunks (a bracket needs both sides)")
@@ -227,4 +258,4 @@ def bracket(windows: Sequence[ChainWindow], sigma: float = 2.0, min_chunks: int 
     wins = [(w.label, w.side, *w.mean(), w.chunks, w.lag1) for w in windows]
     return BracketResult(passed=not reasons, z=z, z_err=zerr, z_below=zb, z_below_err=eb, z_above=za, z_above_err=ea,
                          sigma=sig, threshold=float(sigma), chains_below=len(by["below"]),
-                         chains_above=len(by["above"]), reasons=reasons, windows=wins)
+                         chains_above=len(by["above"]), reasons=reasons, windows=wins, between=math.sqrt(tau2))
