@@ -16,7 +16,17 @@ from .rule import EOSRule
 __all__ = ["BRACKETED_Z", "bracketed_z", "eos_rule"]
 
 #: (n, d, phi, swap_window) -> dict(z, z_err, chains, source): the bracketed equilibrium Z
-BRACKETED_Z: dict = {}
+BRACKETED_Z: dict = {
+    # phi = 0.64: three chains from below (a grown chain continued after its settled-v2 pass to
+    # 2.2e7 sweeps, 33.30; two ladder chains from 0.63, 33.72 and 33.52) and one from above (the
+    # 0.65 ladder state expanded, 2.4e7 sweeps, 33.13): sides 33.51 +- 0.13 and 33.13 +- 0.22
+    # (between-chain sd 0.20), -1.5 sigma: closed. BMCSL 33.84 (-1.3 %).
+    (1000, 3, 0.64, 0.2): dict(z=33.40, z_err=0.19, chains=["docs/data/swapmc_deep/cont_below_phi0.640_s0.h5",
+                                                            "docs/data/swapmc_deep/ladder_phi0.640_s0.h5",
+                                                            "docs/data/swapmc_deep/ladder_phi0.640_s1.h5",
+                                                            "docs/data/swapmc_deep/above_phi0.640_s0.h5"],
+                               source="benchmarks/results/swapmc_bracket.json (benchmarks/bracket_swapmc.py)"),
+}
 
 
 def _key(n, d, phi, swap_window):
