@@ -10,6 +10,7 @@ method that fails raises `NotConvergedError` (nothing unconverged is accepted si
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, fields
 from typing import Optional
@@ -19,8 +20,8 @@ import numpy as np
 from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
 from .packing import to_cartesian, to_fractional
 
-__all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "resolve_minimizer", "stored_minimizer", "relax",
-           "BUDGET_FIELDS", "same_but_budget"]
+__all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "SwitchParams", "resolve_minimizer", "stored_minimizer",
+           "relax", "relax_switch", "switch_branch", "UNJAMMED_FROM", "BUDGET_FIELDS", "same_but_budget"]
 
 #: name -> one-line description of every minimiser ``minimizer=`` accepts (``None`` = the default).
 MINIMIZERS = {
@@ -33,6 +34,9 @@ MINIMIZERS = {
               "contact Hessian (granshear.newton), certified by LAMMPS' forces; FIRE fallback",
     "plbfgs": "L-BFGS preconditioned by the Gauss-Newton stiffness of the touching and nearly touching pairs "
               "(granshear.plbfgs), certified by LAMMPS' forces; FIRE from the start state where it fails",
+    "fire-plbfgs-unjammed": "per step: plbfgs (SwitchParams' plbfgs_* settings) where the sample is unjammed (E/N "
+                            "of the last minimum < unjammed_energy, 1e-13: the paper's threshold), else the "
+                            "paper's FIRE, bit for bit",
 }
 
 
@@ -133,8 +137,53 @@ class PlbfgsParams(_HybridParams):
         return self
 
 
-#: stored-dict key prefix -> parameter class (a dict without any of them is a plain FireParams)
-_PARAM_CLASSES = {"newton_": NewtonParams, "plbfgs_": PlbfgsParams}
+@dataclass
+class SwitchParams(PlbfgsParams):
+    """``minimizer="fire-plbfgs-unjammed"``: a choice of method per minimisation (AQS step).
+    Unjammed -> ``minimizer="plbfgs"`` with these ``plbfgs_*`` fields (`relax_plbfgs`, its FIRE
+    fallback included); otherwise the paper's FIRE with these `FireParams` fields, the very call
+    ``minimizer="fire"`` makes (the same minimum, bit for bit).
+
+    unjammed_energy: energy per particle (units k_v D^d) below which a state counts as unjammed;
+    default 1e-13, the paper's unjamming threshold. unjammed_from: which state's E/N decides:
+    "last_minimum" (default): the minimum this session's switch left last, when the state handed
+    in is an affine image of it (an AQS or volume step since: fractional coordinates equal to 1e-9),
+    else the state handed in; "start": always the state handed in (after the affine step).
+    NOTE: measured (N = 128, P0 = 1e-2, 3D): an AQS step of 1e-4 from an unjammed minimum (E/N
+    ~ 1e-25) gives the affine state E/N ~ 1e-7 -- the step closes the touching pairs' gaps by
+    ~1e-5 D -- the same as from a jammed one (~5e-7), so by the state handed in ("start") almost
+    no near-jamming AQS step counts as unjammed; the last minimum's E/N is what tells them apart.
+    A step from a jammed minimum (the unjamming step itself included) is FIRE's either way, so
+    the paper's basin choice is kept wherever the sample is jammed. Unjammed minima are
+    degenerate: after a plbfgs step the run follows another zero-energy state than FIRE's and,
+    once it re-jams, in general another basin: the averaged curves are to be certified in the
+    fidelity atlas (docs/minimisers.md). The result is accepted only when LAMMPS' own forces
+    meet the paper's rule (mean residual force per particle < tol); its message starts with the
+    branch that ran (`switch_branch`).
+    """
+
+    unjammed_energy: float = 1e-13
+    unjammed_from: str = "last_minimum"
+
+    def validate(self):
+        super().validate()
+        self._num("unjammed_energy", lambda v: v > 0,
+                  "> 0 (the energy per particle below which a state counts as unjammed; the paper's: 1e-13)")
+        if self.unjammed_from not in UNJAMMED_FROM:
+            raise ValueError(f"unjammed_from must be one of {list(UNJAMMED_FROM)} (which state's E/N decides), "
+                             f"got {self.unjammed_from!r}")
+        return self
+
+
+#: values of `SwitchParams.unjammed_from`
+UNJAMMED_FROM = ("last_minimum", "start")
+
+
+#: stored-dict key prefix -> parameter class (a dict without any of them is a plain FireParams);
+#: the first prefix found decides, so a subclass's own prefix comes before its parent's
+_PARAM_CLASSES = {"unjammed_": SwitchParams, "newton_": NewtonParams, "plbfgs_": PlbfgsParams}
+#: name of `MINIMIZERS` -> its parameter class (the other names are FireParams min_styles)
+_NAMED_CLASSES = {"newton": NewtonParams, "plbfgs": PlbfgsParams, "fire-plbfgs-unjammed": SwitchParams}
 #: parameters added after runs were stored without them -> the value those runs were made with
 _STORED_BEFORE = {PlbfgsParams: {"plbfgs_solver": "superlu", "plbfgs_fire_first": 0}}
 
@@ -186,13 +235,13 @@ def resolve_minimizer(minimizer=None, **fire) -> FireParams:
         if minimizer not in MINIMIZERS:
             raise ValueError(f"minimizer must be one of {sorted(MINIMIZERS)} (or a FireParams, or None), "
                              f"got {minimizer!r}")
-        p = {"newton": NewtonParams, "plbfgs": PlbfgsParams}.get(minimizer, lambda: FireParams(min_style=minimizer))()
+        p = _NAMED_CLASSES.get(minimizer, lambda: FireParams(min_style=minimizer))()
     else:
         raise TypeError(f"minimizer must be a FireParams, a min_style string or None, got {type(minimizer).__name__}")
     for k, v in fire.items():
         if k not in type(p).__dataclass_fields__:
-            owner = next((pre.rstrip("_") for pre, c in _PARAM_CLASSES.items() if k in c.__dataclass_fields__), None)
-            hint = f" ({k!r} belongs to minimizer={owner!r})" if owner else ""
+            owners = [name for name, c in _NAMED_CLASSES.items() if k in c.__dataclass_fields__]
+            hint = f" ({k!r} belongs to minimizer={' or '.join(map(repr, owners))})" if owners else ""
             raise TypeError(f"unknown minimiser parameter {k!r}{hint}; known: {sorted(type(p).__dataclass_fields__)}")
         setattr(p, k, v)
     return p.validate()
@@ -206,7 +255,10 @@ def relax(session: LammpsSession, params: FireParams, halt_energy_per_particle: 
     ~400 iterations on most AQS steps but stalled (line-search alpha ~ 4e-3, force stuck at
     ~1e-2) on ~1 step in 8, around plastic events; FIRE then finishes in its usual ~2000.
     Returns the combined `MinimizeResult` (iterations summed). A `NewtonParams` runs the
-    newton hybrid (`relax_newton`)."""
+    newton hybrid (`relax_newton`), a `SwitchParams` FIRE or plbfgs by the start state (`relax_switch`),
+    a `PlbfgsParams` the preconditioned L-BFGS (`relax_plbfgs`)."""
+    if isinstance(params, SwitchParams):   # (before PlbfgsParams: it is one)
+        return relax_switch(session, params, halt_energy_per_particle)
     if isinstance(params, NewtonParams):
         return relax_newton(session, params, halt_energy_per_particle)
     if isinstance(params, PlbfgsParams):
@@ -491,3 +543,88 @@ def relax_plbfgs(session: LammpsSession, params: PlbfgsParams, halt_energy_per_p
     session.set_positions(x0)
     r2 = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
     return _fire_finished(r2, it, ev, t0, notes, "the paper's FIRE from the start state")
+
+
+#: how `relax_switch` begins its result's message: ``SWITCH_TAG + "fire"`` or ``+ "plbfgs"``, then ":"
+SWITCH_TAG = "fire-plbfgs-unjammed -> "
+
+
+def switch_branch(result: MinimizeResult) -> Optional[str]:
+    """Which branch `relax_switch` took for ``result``: "fire" (start E/N >= unjammed_energy: the
+    paper's FIRE) or "plbfgs" (below it; ``result.stop_reason == "plbfgs"`` where L-BFGS itself
+    finished, else its FIRE fallback did, as its message says); None for a result of another
+    minimiser."""
+    msg = result.message or ""
+    if not msg.startswith(SWITCH_TAG):
+        return None
+    branch = msg[len(SWITCH_TAG):].split(" ", 1)[0].rstrip(":")
+    return branch if branch in ("fire", "plbfgs") else None
+
+
+def relax_switch(session: LammpsSession, params: SwitchParams, halt_energy_per_particle: float = -1.0,
+                 _minimize=None) -> MinimizeResult:
+    """``minimizer="fire-plbfgs-unjammed"``. The deciding E/N (`SwitchParams.unjammed_from`: the
+    last minimum this function left in ``session`` if the state handed in is an affine image of
+    it, else the state handed in) at or above ``params.unjammed_energy`` -> the paper's FIRE, the
+    very call ``minimizer="fire"`` makes (same FireParams, same early stop): the same minimum bit
+    for bit; below it -> `relax_plbfgs` with the params' plbfgs_* settings (``_minimize``: its test
+    hook). Either way the paper's rule decides (mean residual force per particle < tol, measured
+    by LAMMPS) and a failure raises `NotConvergedError`. The result's message starts with
+    ``SWITCH_TAG`` + the branch and the energy that decided (`switch_branch` reads it); wall_time
+    includes the decision.
+
+    NOTE: nothing here may touch LAMMPS before FIRE runs: measured, one ``run 0`` (what
+    ``session.observables()`` does) between the affine step and FIRE changes FIRE's iterations
+    (6155 -> 6149 on an N = 128 step: every setup maps the triclinic box's coordinates to
+    fractional ones and back, which moves their last bits). So the state handed in is read only
+    (positions, box), and its E/N comes from the contact model (`granshear.newton.ContactModel`,
+    the same law as LAMMPS' to rounding); a model that cannot be built (a box thinner than
+    twice the cut-off) counts as jammed (FIRE). The memory of the last minimum lives in the
+    session: the first step after a checkpoint (a fresh instance, in an uninterrupted run and its
+    resume alike, so resumes stay exact) and a step across a tilt flip (fractional coordinates
+    change) are decided by the state handed in."""
+    t0 = time.perf_counter()
+    p = params.validate()
+    e_last = _last_minimum_energy(session) if p.unjammed_from == "last_minimum" else None
+    if e_last is None:
+        e, what = _start_energy(session, p.plbfgs_skin), "start E/N"
+    else:
+        e, what = e_last, "last minimum's E/N"
+    if e < p.unjammed_energy:
+        r = relax_plbfgs(session, p, halt_energy_per_particle, _minimize=_minimize)
+        branch, rel = "plbfgs", "<"
+    else:   # (also a non-finite E/N: FIRE's)
+        # NOTE: the factorisation relax_plbfgs keeps for the next step belongs to a state this
+        # FIRE step moves away from: dropped, so that a plbfgs step starts from its own state's
+        session._plbfgs_precond = None
+        r = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
+        branch, rel = "fire", ">=" if math.isfinite(e) else "(no model):"
+    session._switch_last = dict(frac=_frac(session.positions(), _cell(session)), epa=float(r.energy_per_particle))
+    r.message = f"{SWITCH_TAG}{branch}: {what} {e:.3e} {rel} unjammed_energy {p.unjammed_energy:.1e}; {r.message}"
+    r.wall_time = time.perf_counter() - t0
+    return r
+
+
+def _start_energy(session: LammpsSession, skin: float) -> float:
+    """E/N of the session's state from the contact model (positions and box read, nothing
+    evaluated in LAMMPS); NaN where the model cannot be built."""
+    from . import newton as nw
+
+    try:
+        U, _ = nw.ContactModel(session.diameters, _cell(session), k_v=session.k_v, skin=skin).energy_forces(
+            session.positions())
+    except ValueError:   # (a box too small for the model)
+        return math.nan
+    return float(U) / session.n
+
+
+def _last_minimum_energy(session: LammpsSession) -> Optional[float]:
+    """E/N of the minimum `relax_switch` left last in ``session`` if the session's state is an
+    affine image of it (only the box changed since: fractional coordinates equal to 1e-9, modulo
+    periodic images), else None."""
+    last = getattr(session, "_switch_last", None)
+    x = session.positions()
+    if last is None or last["frac"].shape != x.shape:
+        return None
+    ds = _frac(x, _cell(session)) - last["frac"]
+    return last["epa"] if float(np.max(np.abs(ds - np.round(ds)), initial=0.0)) < 1e-9 else None
