@@ -703,8 +703,14 @@ def _search_minimizations(t: dict) -> float:
 #: back to FIRE, which made that chain even), 0.3 on delta eps = 5e-4 steps that unjam (with
 #: SuperLU; CHOLMOD halves an iteration's cost) -> 0.5. Over-compressed: N = 1000: 1.4 (0.71x
 #: FIRE's speed); N = 128: 1.0 (not measured apart from the atlas' 5e-4 rows: assumed even).
+#: "fire-plbfgs-unjammed": NOT YET MEASURED at the sizes of the table -> FIRE's cost (1.0): its
+#: jammed steps are FIRE's very steps, so over-compressed samples (which never unjam) cost exactly
+#: FIRE's; near jamming the issue's N = 1000 figures (unjammed steps ~half of FIRE's AQS cost, plbfgs
+#: ~3x cheaper on them) project ~0.65, to be certified (>= 1.5x cheaper per curve, docs/minimisers.md)
+#: before it replaces 1.0 here. N = 256 side by side: benchmarks/results/minimizer_switch.md.
 AQS_MINIMIZER_FACTOR = {
     "plbfgs": {"near_jamming": {128: 0.45, 1000: 0.5}, "over_compressed": {128: 1.0, 1000: 1.4}},
+    "fire-plbfgs-unjammed": {"near_jamming": {128: 1.0, 1000: 1.0}, "over_compressed": {128: 1.0, 1000: 1.0}},
 }
 
 
