@@ -21,7 +21,7 @@ from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
 from .packing import to_cartesian, to_fractional
 
 __all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "SwitchParams", "resolve_minimizer", "stored_minimizer",
-           "relax", "relax_switch", "switch_branch", "UNJAMMED_FROM", "BUDGET_FIELDS", "same_but_budget"]
+           "relax", "relax_switch", "switch_branch", "note_minimum", "UNJAMMED_FROM", "BUDGET_FIELDS", "same_but_budget"]
 
 #: name -> one-line description of every minimiser ``minimizer=`` accepts (``None`` = the default).
 MINIMIZERS = {
@@ -580,9 +580,10 @@ def relax_switch(session: LammpsSession, params: SwitchParams, halt_energy_per_p
     (positions, box), and its E/N comes from the contact model (`granshear.newton.ContactModel`,
     the same law as LAMMPS' to rounding); a model that cannot be built (a box thinner than
     twice the cut-off) counts as jammed (FIRE). The memory of the last minimum lives in the
-    session: the first step after a checkpoint (a fresh instance, in an uninterrupted run and its
-    resume alike, so resumes stay exact) and a step across a tilt flip (fractional coordinates
-    change) are decided by the state handed in."""
+    session; a run that opens a fresh session on a minimum (its start, every checkpoint, a resume)
+    notes it (`note_minimum`, `granshear.shear.runner.open_session`), so that the decision does not
+    depend on where checkpoints fall. Without such a note (a session opened elsewhere), and for a
+    step across a tilt flip (fractional coordinates change), the state handed in decides."""
     t0 = time.perf_counter()
     p = params.validate()
     e_last = _last_minimum_energy(session) if p.unjammed_from == "last_minimum" else None
@@ -599,7 +600,7 @@ def relax_switch(session: LammpsSession, params: SwitchParams, halt_energy_per_p
         session._plbfgs_precond = None
         r = session.minimize(p.fire(), halt_energy_per_particle=halt_energy_per_particle)
         branch, rel = "fire", ">=" if math.isfinite(e) else "(no model):"
-    session._switch_last = dict(frac=_frac(session.positions(), _cell(session)), epa=float(r.energy_per_particle))
+    note_minimum(session, r.energy_per_particle)
     r.message = f"{SWITCH_TAG}{branch}: {what} {e:.3e} {rel} unjammed_energy {p.unjammed_energy:.1e}; {r.message}"
     r.wall_time = time.perf_counter() - t0
     return r
@@ -616,6 +617,14 @@ def _start_energy(session: LammpsSession, skin: float) -> float:
     except ValueError:   # (a box too small for the model)
         return math.nan
     return float(U) / session.n
+
+
+def note_minimum(session: LammpsSession, energy_per_particle: float):
+    """Tell `relax_switch` that the session's current state is a minimum with this E/N (LAMMPS'),
+    e.g. the start or a checkpoint a run opens a fresh session on, or the accepted state an
+    adaptive step goes back to: the next step from it (an affine image) is then decided by it.
+    `relax_switch` notes every minimum it leaves itself; reads positions and box only."""
+    session._switch_last = dict(frac=_frac(session.positions(), _cell(session)), epa=float(energy_per_particle))
 
 
 def _last_minimum_energy(session: LammpsSession) -> Optional[float]:

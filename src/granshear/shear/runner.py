@@ -15,7 +15,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..lammps_runtime import LammpsSession
-from ..minimizers import BUDGET_FIELDS, relax, same_but_budget, stored_minimizer
+from ..minimizers import BUDGET_FIELDS, SwitchParams, note_minimum, relax, same_but_budget, stored_minimizer
 from ..packing import Packing
 from ..provenance import provenance, to_jsonable
 from ..store import replaces_on_overwrite
@@ -68,6 +68,8 @@ def open_session(packing, protocol: ShearProtocol, log_path=None, relax_initial=
                     f"the packing is not at mechanical equilibrium: mean residual force per particle "
                     f"{obs['mean_force']:.3e} > {pr.eq_factor:g} x tol ({params.tol:.1e}). Quench/minimise it first "
                     "(granshear.quench.quench) or pass relax_initial=True.")
+            if isinstance(params, SwitchParams):   # the switch decides its next step by this minimum's E/N
+                note_minimum(s, obs["energy_per_particle"])
     except BaseException:
         s.close()
         raise
@@ -298,6 +300,8 @@ def run_path(packing: Packing, waypoints: Sequence[float], protocol: ShearProtoc
             st = shear_step(session, prev.strain, target, params, prev.index + 1, halt)
             if not ctrl.review(prev, st):
                 session.load(prev.packing)
+                if isinstance(params, SwitchParams):   # (the switch's next step starts from this minimum)
+                    note_minimum(session, prev.energy)
                 continue
             for o in obs_list:
                 o(st)
