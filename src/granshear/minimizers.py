@@ -575,8 +575,9 @@ def relax_switch(session: LammpsSession, params: SwitchParams, halt_energy_per_p
 
     NOTE: nothing here may touch LAMMPS before FIRE runs: measured, one ``run 0`` (what
     ``session.observables()`` does) between the affine step and FIRE changes FIRE's iterations
-    (6155 -> 6149 on an N = 128 step: every setup maps the triclinic box's coordinates to
-    fractional ones and back, which moves their last bits). So the state handed in is read only
+    (6155 -> 6149 on an N = 128 step: a setup re-wraps the triclinic box's coordinates through
+    fractional ones, which moved the last bit of 10 of its 384 coordinates, by <= 1.8e-15, and of
+    5 more at a second ``run 0``). So the state handed in is read only
     (positions, box), and its E/N comes from the contact model (`granshear.newton.ContactModel`,
     the same law as LAMMPS' to rounding); a model that cannot be built (a box thinner than
     twice the cut-off) counts as jammed (FIRE). The memory of the last minimum lives in the
