@@ -58,6 +58,8 @@ def _copy(path, tmp):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sigma", type=float, default=2.0, help="allowed |Z_above - Z_below| in combined errors")
+    ap.add_argument("--max-err", type=float, default=0.3,
+                    help="largest error of a usable bracketed Z (default 0.3: ~0.001 in phi at dZ/dphi ~ 300)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "swapmc_bracket"))
     a = ap.parse_args(argv)
     rows, tmp = [], tempfile.mkdtemp()
@@ -73,7 +75,7 @@ def main(argv=None):
             if ref is None:  # (BMCSL of the chains' diameter multiset)
                 st = Store(cp, create=False)
                 ref = float(bmcsl(phi, st.read_packing(st.run_attrs(run)["result"]["chunks"][0]).diameters))
-        b = bracket(ws, sigma=a.sigma) if ws else None
+        b = bracket(ws, sigma=a.sigma, max_err=a.max_err) if ws else None
         row = dict(phi=phi, bmcsl=ref, missing=missing, **(b.scalars() if b else dict(passed=False)))
         if b is not None and b.passed:
             zeq[phi] = (b.z, b.z_err)
@@ -97,7 +99,8 @@ def main(argv=None):
             preps.append(dict(run=run, store=Path(f).name, phi=phi, rule=(p["params"].get("rule") or {}).get("name", "legacy"),
                               z_last=z, z_last_err=e, sigma=(z - row["z"]) / math.hypot(e, row["z_err"]),
                               dphi_eff=(row["z"] - z) / slope if slope else None, slope=slope))
-    res = dict(what="bracketed equilibrium Z of swap MC (N = 1000, 3D, window 0.2)", sigma=a.sigma, brackets=rows,
+    res = dict(what="bracketed equilibrium Z of swap MC (N = 1000, 3D, window 0.2)", sigma=a.sigma, max_err=a.max_err,
+               brackets=rows,
                preparations=preps, settled_below_064=SETTLED)
     out = Path(a.out)
     out.with_suffix(".json").write_text(json.dumps(finite_json(res), indent=1))
@@ -110,7 +113,7 @@ def main(argv=None):
                   + (f"{r['z_above']:.2f} ± {r['z_above_err']:.2f} ({r['chains_above']})" if r.get("z_above") is not None
                      else "—") + f" | {r['between']:.2f} | "
                   + (f"{r['sigma']:+.1f}" if r.get("sigma") is not None else "—")
-                  + f" | {'closed' if r['passed'] else 'open'} | "
+                  + f" | {'closed' if r['passed'] else ('too wide' if 'wider than max_err' in r['message'] else 'open')} | "
                   + (f"{r['z']:.2f} ± {r['z_err']:.2f}" if r["passed"] else "—") + f" | {r['bmcsl']:.2f} |")
     md.append("")
     md += [f"- {w[0]} ({w[1]}): Z = {w[2]:.3f} ± {w[3]:.3f}, {w[4]} chunks" for r in rows for w in r.get("windows", [])]

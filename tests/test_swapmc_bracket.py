@@ -241,3 +241,14 @@ def test_tabulated_bracket_is_what_the_archived_chains_give():
     assert b.passed and b.z == pytest.approx(e["z"], abs=0.006) and b.z_err == pytest.approx(e["z_err"], abs=0.006)
     r = eos_rule(1000, 3, 0.64)
     assert r.z_eq == e["z"] and r.z_eq_err == e["z_err"] and r.name == "settled-eos-v1"
+
+
+def test_bracket_too_wide_to_use():
+    """Two chains from below far apart (one still aging) make the between-chain sd large: the
+    sides then agree, but with max_err the bracket is refused as too wide, and says why."""
+    ws = [_w([37.0] * 6, "below"), _w([37.9] * 6, "below"), _w([36.4] * 6, "above")]
+    assert bracket(ws).passed and bracket(ws).z_err > 0.3
+    b = bracket(ws, max_err=0.3)
+    assert not b.passed and "wider than max_err = 0.3" in b.message and "more or longer chains" in b.message
+    with pytest.raises(ValueError, match="max_err"):
+        bracket(ws, max_err=0.0)

@@ -214,14 +214,19 @@ def _side(windows, tau2):
     return zm, float(1 / math.sqrt(np.sum(1 / e2)))
 
 
-def bracket(windows: Sequence[ChainWindow], sigma: float = 2.0, min_chunks: int = 3) -> BracketResult:
+def bracket(windows: Sequence[ChainWindow], sigma: float = 2.0, min_chunks: int = 3,
+            max_err: Optional[float] = None) -> BracketResult:
     """Judge whether the chains' windows bracket the equilibrium Z (module docstring): each side's
     Z, their difference in combined errors against ``sigma`` (Gaussian, two-sided), each window with
-    >= ``min_chunks`` chunks."""
+    >= ``min_chunks`` chunks, and (``max_err``) the bracketed Z's error at most that: sides that
+    agree only because the chains of one side scatter widely make a bracket too wide to use."""
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (math.isfinite(sigma) and 0 < sigma <= 10):
         raise ValueError(f"sigma (allowed |Z_above - Z_below| in combined errors) must be a number in (0, 10], got {sigma!r}")
     if isinstance(min_chunks, bool) or not isinstance(min_chunks, int) or min_chunks < 2:
         raise ValueError(f"min_chunks (chunks per chain window) must be an integer >= 2, got {min_chunks!r}")
+    if max_err is not None and (isinstance(max_err, bool) or not isinstance(max_err, (int, float))
+                                or not (math.isfinite(max_err) and max_err > 0)):
+        raise ValueError(f"max_err (the largest error of a usable bracketed Z) must be None or a number > 0, got {max_err!r}")
     windows = list(windows)
     if not all(isinstance(w, ChainWindow) for w in windows):
         raise ValueError("windows must be ChainWindow objects (ChainWindow.from_store / from_chunks)")
@@ -255,6 +260,9 @@ def bracket(windows: Sequence[ChainWindow], sigma: float = 2.0, min_chunks: int 
                            f"{sig:+.2f} combined sigma (allowed {sigma:g})"
                            + ("; the chains from below are still above: still aging, or Z correlated beyond "
                               "their windows" if sig < 0 else ""))
+        elif max_err is not None and zerr > max_err:
+            reasons.append(f"the sides agree ({sig:+.2f} sigma) but the bracketed Z = {z:.3f} +- {zerr:.2g} is wider than "
+                           f"max_err = {max_err:g} (between-chain sd {math.sqrt(tau2):.2g}): more or longer chains")
     wins = [(w.label, w.side, *w.mean(), w.chunks, w.lag1) for w in windows]
     return BracketResult(passed=not reasons, z=z, z_err=zerr, z_below=zb, z_below_err=eb, z_above=za, z_above_err=ea,
                          sigma=sig, threshold=float(sigma), chains_below=len(by["below"]),
