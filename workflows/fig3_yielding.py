@@ -116,7 +116,10 @@ PRESETS = {
     # of `TAU_ALPHA_N1000` (chains that are cut off are refused, never used); the 0.65 and 0.655
     # chains climb the compression ladder (ladder_from: each starts from the equilibrated chain of
     # the same seed one rung below, compressed -- 0.64's are the central run's -- instead of ageing
-    # out of the grown state for 1e7-1e8 sweeps; docs/swapmc.md, "Compression ladder"). aqs_maxiter: the
+    # out of the grown state for 1e7-1e8 sweeps; docs/swapmc.md, "Compression ladder"). The 8 new
+    # 0.64 preparations are judged by settled-eos-v1 (Z within the bracketed Z_eq(0.64) = 33.40 +-
+    # 0.19: docs/swapmc.md, "Bracketing"; the central run's 0.64 ones, seeds 0-7, end 0.5-1.5 above
+    # it); at 0.65 and 0.655 no bracket is tabulated yet, so those chains are settled-v2's. aqs_maxiter: the
     # budget the central run finished with (a budget, not identity)
     "deep": dict(n=1000, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8,
                  sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
@@ -130,7 +133,7 @@ PRESETS = {
                          dict(phi_g=[0.60], p0=[1e-2], seeds=[8, 16], max_sweeps=[520_000], max_strain=0.40,
                               snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True),
                          dict(phi_g=[0.64], p0=[1e-2], seeds=[8, 16], max_sweeps=[30_000_000],
-                              snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True),
+                              snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True, eq_rule="settled-eos-v1"),
                          dict(phi_g="none", p0=[1e-2], seeds=[0, 8], max_strain=0.40, snapshot_strains=DEEP_SNAPSHOTS,
                               shared_jamming=True),
                          dict(phi_g="none", p0=[10.0], seeds=[0, 8], shared_jamming=True)]),
