@@ -1,0 +1,192 @@
+"""Certify the central/deep presets' AQS step at N = 1000 against the paper's 1e-4, on the same states.
+
+The central run sheared its near-jamming states (P0 = 1e-2) with delta eps = 5e-4 (certified at
+N = 128-256 by the fidelity atlas, docs/aqs_fidelity.md). Here the *same* quenched states (the
+``quench/p0`` packing of archived samples, read from temporary copies) are sheared again with the
+paper's 1e-4 (FIRE, tol 1e-11, everything else as the stored run) to ``--max-strain``, and the
+stored 5e-4 curves are compared with them: the mean curves sigma(eps), P(eps) on the 5e-4 grid
+(the 1e-4 curve read at the same strains), z(eps) = difference / the combined standard error over
+states, its rms per strain window, and per state the strain of the first unjamming (P < 1e-8) and
+of the re-jamming. Resumable: the 1e-4 runs are stored in ``--work`` (one store per state) and
+continue where they stopped; ``--analyse-only`` compares what exists on the common range.
+
+    python benchmarks/bench_step_n1000.py --max-strain 0.05 \\
+        --from-stores 'docs/data/fig3_central/samples/P0.01_phig0.6[04]_s[0-1].h5'
+Writes <out>.json, <out>.md and <out>.png (mean curves and z(eps)).
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from granshear.provenance import finite_json
+from granshear.store import Store
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+P_UNJAM = 1e-8
+WINDOWS = (0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25)
+
+
+def read_state(path):
+    """(quench p0 packing, stored shear log dict, stored shear params) of an archived sample."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cp = Path(tmp) / Path(path).name
+        shutil.copyfile(path, cp)
+        st = Store(cp, create=False)
+        pk = st.read_run_packing("quench", "p0")
+        log = st.read_log("shear") if hasattr(st, "read_log") else None
+        if log is None:
+            import h5py
+
+            with h5py.File(cp, "r") as h:
+                log = {k: np.asarray(h["runs/shear/log"][k]) for k in h["runs/shear/log"]}
+        params = st.run_attrs("shear")["params"]
+    return pk, {k: np.asarray(v) for k, v in log.items()}, params
+
+
+def jam_strains(strain, pressure):
+    """(first strain with P < P_UNJAM, first later strain with P >= P_UNJAM) or None each."""
+    un = np.nonzero(pressure < P_UNJAM)[0]
+    if not len(un):
+        return None, None
+    re = np.nonzero((pressure >= P_UNJAM) & (np.arange(len(pressure)) > un[0]))[0]
+    return float(strain[un[0]]), (float(strain[re[0]]) if len(re) else None)
+
+
+def compare(pairs, upto):
+    """Mean curves and z(eps) of the coarse (stored) curves against the reference on the coarse grid."""
+    grid = pairs[0]["coarse"]["strain"]
+    grid = grid[grid <= upto + 1e-12]
+    out = {}
+    for q in ("stress", "pressure"):
+        c = np.array([np.interp(grid, p["coarse"]["strain"], p["coarse"][q]) for p in pairs])
+        r = np.array([np.interp(grid, p["ref"]["strain"], p["ref"][q]) for p in pairs])
+        k = len(pairs)
+        se = np.sqrt(c.var(0, ddof=1) / k + r.var(0, ddof=1) / k) if k > 1 else np.full(len(grid), np.nan)
+        z = np.where(se > 0, (c.mean(0) - r.mean(0)) / np.where(se > 0, se, 1), 0.0)
+        win = []
+        for a, b in zip(WINDOWS[:-1], WINDOWS[1:]):
+            m = (grid > a) & (grid <= b)
+            if m.any():
+                win.append(dict(window=[a, b], rms_z=float(np.sqrt(np.mean(z[m] ** 2))), points=int(m.sum()),
+                                max_abs_diff=float(np.max(np.abs(c.mean(0) - r.mean(0))[m]))))
+        out[q] = dict(strain=grid, coarse_mean=c.mean(0), ref_mean=r.mean(0), se=se, z=z,
+                      rms_z=float(np.sqrt(np.mean(z[1:] ** 2))) if len(z) > 1 else math.nan, windows=win)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--from-stores", required=True, metavar="GLOB", help="archived fig3 samples (near jamming)")
+    ap.add_argument("--max-strain", type=float, default=0.05)
+    ap.add_argument("--step", type=float, default=1e-4, help="the reference step (the paper's)")
+    ap.add_argument("--work", default="runs/bench_step_n1000")
+    ap.add_argument("--out", default=str(HERE / "results" / "step_n1000"))
+    ap.add_argument("--analyse-only", action="store_true")
+    ap.add_argument("--note", default="")
+    a = ap.parse_args(argv)
+    from granshear.shear import aqs
+
+    files = sorted(glob.glob(a.from_stores))
+    if not files:
+        ap.error(f"--from-stores {a.from_stores!r} matches no file")
+    if not (0 < a.step < a.max_strain <= 0.25):
+        ap.error(f"need 0 < --step < --max-strain <= 0.25 (the stored curves end at 0.25), got {a.step}, {a.max_strain}")
+    work = Path(a.work)
+    work.mkdir(parents=True, exist_ok=True)
+    pairs, rows = [], []
+    for f in files:
+        pk, log, params = read_state(f)
+        if abs(float(params["step"]) - a.step) < 1e-15:
+            ap.error(f"{f}: its stored step is already {a.step:g}")
+        m = params["minimizer"]
+        store = Store(work / Path(f).name)
+        t0 = time.perf_counter()
+        if a.analyse_only:
+            if not store.has_run("ref"):
+                continue
+            import h5py
+
+            with h5py.File(store.path, "r", locking=False) as h:
+                ref = {k: np.asarray(h["runs/ref/log"][k]) for k in h["runs/ref/log"]}
+        else:
+            r = aqs(pk, a.max_strain, a.step, k_v=float(params["k_v"]), pair=params["pair"], store=store, run="ref",
+                    tol=float(m["tol"]), maxiter=int(m["maxiter"]), progress=True)
+            ref = {k: np.asarray(v) for k, v in r.log.items()}  # (per-step wall_time, iterations, ...)
+        upto = min(float(ref["strain"][-1]), a.max_strain)
+        sel = log["strain"] <= upto + 1e-12
+        coarse = {k: v[sel] for k, v in log.items()}
+        un_c, re_c = jam_strains(coarse["strain"], coarse["pressure"])
+        un_r, re_r = jam_strains(ref["strain"], ref["pressure"])
+        rows.append(dict(store=Path(f).name, strain_reached=upto, coarse_step=float(params["step"]), ref_step=a.step,
+                         unjam_coarse=un_c, unjam_ref=un_r, rejam_coarse=re_c, rejam_ref=re_r,
+                         ref_wall=float(np.sum(ref["wall_time"][ref["strain"] <= upto + 1e-12])),
+                         coarse_wall=float(np.sum(coarse["wall_time"])),
+                         ref_iterations=int(np.sum(ref["iterations"][ref["strain"] <= upto + 1e-12])),
+                         coarse_iterations=int(np.sum(coarse["iterations"])),
+                         seconds_this_call=time.perf_counter() - t0))
+        pairs.append(dict(coarse=coarse, ref=ref, upto=upto))
+    if not pairs:
+        raise SystemExit("nothing to compare yet (run without --analyse-only first)")
+    upto = min(p["upto"] for p in pairs)
+    cmp_ = compare(pairs, upto)
+    res = dict(what="AQS step certification at N = 1000: stored 5e-4 curves against 1e-4 on the same states",
+               states=rows, common_range=upto, note=a.note,
+               comparison={q: {k: v for k, v in d.items()} for q, d in cmp_.items()})
+    out = Path(a.out)
+    out.with_suffix(".json").write_text(json.dumps(finite_json(res), indent=1, default=lambda x: np.asarray(x).tolist()))
+    md = [f"# AQS step at N = 1000: {rows[0]['coarse_step']:g} (stored) against {a.step:g}, {len(rows)} states, "
+          f"ε ≤ {upto:g}", "", a.note, "",
+          "| state | unjams (coarse / ref) | re-jams (coarse / ref) | wall (coarse / ref, s) | FIRE iterations (coarse / ref) |",
+          "|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {r['store']} | {r['unjam_coarse']} / {r['unjam_ref']} | {r['rejam_coarse']} / {r['rejam_ref']} | "
+                  f"{r['coarse_wall']:.0f} / {r['ref_wall']:.0f} | {r['coarse_iterations']} / {r['ref_iterations']} |")
+    for q in ("stress", "pressure"):
+        md += ["", f"{q}: rms z over the range {cmp_[q]['rms_z']:.2f} (z = mean difference / combined SE over states)", "",
+               "| window | points | rms z | max |Δ mean| |", "|---|---|---|---|"]
+        md += [f"| {w['window'][0]:g}–{w['window'][1]:g} | {w['points']} | {w['rms_z']:.2f} | {w['max_abs_diff']:.3g} |"
+               for w in cmp_[q]["windows"]]
+    out.with_suffix(".md").write_text("\n".join(md) + "\n")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    s = cmp_["stress"]
+    ax[0].plot(s["strain"], s["ref_mean"], label=f"δε = {a.step:g}")
+    ax[0].plot(s["strain"], s["coarse_mean"], "--", label=f"δε = {rows[0]['coarse_step']:g} (stored)")
+    ax[0].set_xlabel("ε")
+    ax[0].set_ylabel("mean σ")
+    ax[0].legend()
+    p = cmp_["pressure"]
+    ax[1].plot(p["strain"], p["ref_mean"])
+    ax[1].plot(p["strain"], p["coarse_mean"], "--")
+    ax[1].set_xlabel("ε")
+    ax[1].set_ylabel("mean P")
+    ax[2].plot(s["strain"], s["z"], label="σ")
+    ax[2].plot(p["strain"], p["z"], label="P")
+    ax[2].axhline(2, color="k", lw=0.5)
+    ax[2].axhline(-2, color="k", lw=0.5)
+    ax[2].set_xlabel("ε")
+    ax[2].set_ylabel("z (mean difference / SE)")
+    ax[2].legend()
+    fig.suptitle(f"N = 1000, {len(rows)} states")
+    fig.tight_layout()
+    fig.savefig(out.with_suffix(".png"), dpi=110)
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
