@@ -252,3 +252,23 @@ def test_bracket_too_wide_to_use():
     assert not b.passed and "wider than max_err = 0.3" in b.message and "more or longer chains" in b.message
     with pytest.raises(ValueError, match="max_err"):
         bracket(ws, max_err=0.0)
+
+
+def test_cli_prepare_chain_with_a_rule(tmp_path, capsys):
+    """granshear prepare --min-tau: a chain judged by --rule; refused (exit 1) within a small
+    --max-sweeps, passed when it is raised (the same chain continued); settled-eos-v1 where no
+    bracket is tabulated: exit 2 with the reason on one line."""
+    from granshear.cli import main
+
+    base = ["prepare", "--phi-g", "0.5", "--n", "64", "--sweeps", "2000", "--swap-window", "0.2", "--min-tau", "3",
+            "--out", str(tmp_path / "p.h5"), "--name", "c", "--quiet"]
+    with pytest.raises(SystemExit) as e:
+        main(base + ["--max-sweeps", "4000"])
+    assert e.value.code == 1 and "REFUSED: NOT equilibrated (settled-v2)" in capsys.readouterr().out
+    assert main(base + ["--max-sweeps", "200000"]) == 0
+    out = capsys.readouterr().out
+    assert "PASSED: equilibrated (settled-v2)" in out and Store(tmp_path / "p.h5", create=False).has_run("c.00")
+    assert main(base[:-5] + ["--rule", "settled-eos-v1", "--out", str(tmp_path / "q.h5"), "--quiet"]) == 2
+    assert "no bracketed equilibrium Z for N = 64" in capsys.readouterr().err
+    assert main(base[:-7] + ["--rule", "settled-v2", "--out", str(tmp_path / "r.h5"), "--quiet"]) == 2
+    assert "--rule and --max-sweeps belong to a chain" in capsys.readouterr().err

@@ -24,6 +24,10 @@ def cmd_prepare(args):
         raise ValueError(f"--checkpoint-seconds must be > 0, got {args.checkpoint_seconds!r}")
     from .cli import refuse_existing_run
 
+    if args.min_tau is not None:
+        return _prepare_chain(args, dist, store, name)
+    if args.rule is not None or args.max_sweeps is not None:
+        raise ValueError("--rule and --max-sweeps belong to a chain judged by its rule: give --min-tau as well")
     if store.has_run(name) and store.run_attrs(name).get("kind") != "swapmc":
         refuse_existing_run(store, name, "swapmc", args.overwrite)
     res = equilibrate(args.n, args.d, args.phi_g, args.sweeps, seed=args.seed, swap_fraction=args.swap_fraction,
@@ -39,6 +43,34 @@ def cmd_prepare(args):
           f"tau_alpha = {res.tau_alpha:.4g} sweeps; production = {res.n_tau:.3g} tau_alpha; "
           f"lasted many tau_alpha: {many}\n"
           f"stored as packing '{name}' in {args.out} (run '{name}': log, final state, MSD/F_s arrays)")
+
+
+def _prepare_chain(args, dist, store, name):
+    """--min-tau: `equilibrate_until` in chunks, judged by --rule (settled-eos-v1: against the
+    bracketed Z tabulated in granshear.swapmc.eos, the default size distribution only)."""
+    from .swapmc import equilibrate_until
+    from .swapmc.eos import eos_rule
+
+    rule = args.rule or "settled-v2"
+    if rule == "settled-eos-v1":
+        if args.distribution != "powerlaw" or args.species != 64:
+            raise ValueError("--rule settled-eos-v1: the bracketed Z is tabulated for the default size distribution "
+                             "(--distribution powerlaw --species 64) only")
+        rule = eos_rule(args.n, args.d, args.phi_g, args.swap_window if args.swap_window > 0 else None)
+    max_sweeps = args.max_sweeps if args.max_sweeps is not None else 8 * args.sweeps
+    if max_sweeps < args.sweeps:
+        raise ValueError(f"--max-sweeps ({max_sweeps}) must be >= --sweeps ({args.sweeps}), the first chunk")
+    r = equilibrate_until(args.n, args.d, args.phi_g, args.min_tau, seed=args.seed, swap_fraction=args.swap_fraction,
+                          swap_window=args.swap_window if args.swap_window > 0 else None, distribution=dist,
+                          first_sweeps=args.sweeps, tune_sweeps=args.tune_sweeps, max_sweeps=max_sweeps, rule=rule,
+                          store=store, run_name=name, checkpoint_every=args.checkpoint_every,
+                          checkpoint_seconds=args.checkpoint_seconds, overwrite=args.overwrite,
+                          progress=not args.quiet)
+    print(f"{'PASSED' if r.success else 'REFUSED'}: {r.message}\n"
+          f"chain '{name}' in {args.out}: {len(r.chunks)} chunks ({name}.00, ...), {r.sweeps} sweeps; "
+          f"final state = the last chunk's")
+    if not r.success:  # (exit 1: stored, not equilibrated; the same command with a larger --max-sweeps continues)
+        raise SystemExit(1)
 
 
 def add_parsers(sub):
@@ -71,6 +103,15 @@ def add_parsers(sub):
                    help="sweeps between checkpoints (default 5000)")
     p.add_argument("--checkpoint-seconds", type=arg_range(0, lo_open=True), default=120.0,
                    help="also checkpoint once this many seconds passed since the last one (default 120)")
+    p.add_argument("--min-tau", type=arg_range(0, lo_open=True), default=None,
+                   help="run a chain in chunks (the first --sweeps long) until its rule passes it with >= this many "
+                        "tau_alpha after Z settled (granshear.swapmc.equilibrate_until; default: one fixed-length run)")
+    p.add_argument("--rule", choices=("settled-v2", "settled-eos-v1"), default=None,
+                   help="with --min-tau: the equilibration rule (default settled-v2; settled-eos-v1 also holds Z to the "
+                        "bracketed equilibrium Z tabulated for (N, d, phi_g, swap window), docs/swapmc.md)")
+    p.add_argument("--max-sweeps", type=arg_int(1), default=None,
+                   help="with --min-tau: the chain's budget of sweeps (default 8 x --sweeps; raise it to continue a "
+                        "refused chain)")
     p.add_argument("--out", default="runs/prepare.h5", help="HDF5 store (created if missing, never truncated)")
     p.add_argument("--name", default=None, help="run/packing name (default phig<phi>_n<N>_d<d>_s<seed>)")
     again = p.add_mutually_exclusive_group()
