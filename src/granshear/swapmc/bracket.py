@@ -7,6 +7,11 @@ blocks (docs/swapmc.md, "Bracketing": at phi = 0.64, N = 1000, chains from below
 at Z = 33.7-33.9 while one from above sat at 33.1 for 2.4e7 sweeps). Equilibrium is bracketed
 between the two sides; when they agree within errors the bracket has closed and their common
 value is the equilibrium Z, with an error that also counts half their difference.
+The side "from above" bounds Z_eq only if its start is more annealed than equilibrium at phi:
+a state that has *settled* at a higher phi (passed its rule there) qualifies (at 0.64 the 0.65
+state expanded started at Z = 32.7, below Z_eq, and stayed below it); a state still ageing at the
+higher phi may not (expanded, its Z first rises in a fast transient whatever its annealing), so
+such a chain is labelled as what it is and its bracket read with care (docs/swapmc.md).
 
 Errors: one chain's window of chunks (each a few tau_alpha) gives the sweeps-weighted mean of the
 chunks' Z; its error is the larger of the chunks' quoted errors combined and the batch-means error
