@@ -134,6 +134,10 @@ def main(argv=None):
                          ref_iterations=int(np.sum(ref["iterations"][ref["strain"] <= upto + 1e-12])),
                          coarse_iterations=int(np.sum(coarse["iterations"])),
                          seconds_this_call=time.perf_counter() - t0))
+        g = coarse["strain"]
+        d_s = coarse["stress"] - np.interp(g, ref["strain"], ref["stress"])
+        rows[-1].update(stress_rms_diff=float(np.sqrt(np.mean(d_s**2))), stress_rms=float(np.sqrt(np.mean(coarse["stress"]**2))),
+                        stress_max_abs_diff=float(np.max(np.abs(d_s))))
         pairs.append(dict(coarse=coarse, ref=ref, upto=upto))
     if not pairs:
         raise SystemExit("nothing to compare yet (run without --analyse-only first)")
@@ -146,11 +150,13 @@ def main(argv=None):
     out.with_suffix(".json").write_text(json.dumps(finite_json(res), indent=1, default=lambda x: np.asarray(x).tolist()))
     md = [f"# AQS step at N = 1000: {rows[0]['coarse_step']:g} (stored) against {a.step:g}, {len(rows)} states, "
           f"ε ≤ {upto:g}", "", a.note, "",
-          "| state | unjams (coarse / ref) | re-jams (coarse / ref) | wall (coarse / ref, s) | FIRE iterations (coarse / ref) |",
-          "|---|---|---|---|---|"]
+          "| state | unjams (coarse / ref) | re-jams (coarse / ref) | wall (coarse / ref, s) | FIRE iterations (coarse / ref) | "
+          "σ: rms difference / rms σ (max abs difference) |",
+          "|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['store']} | {r['unjam_coarse']} / {r['unjam_ref']} | {r['rejam_coarse']} / {r['rejam_ref']} | "
-                  f"{r['coarse_wall']:.0f} / {r['ref_wall']:.0f} | {r['coarse_iterations']} / {r['ref_iterations']} |")
+                  f"{r['coarse_wall']:.0f} / {r['ref_wall']:.0f} | {r['coarse_iterations']} / {r['ref_iterations']} | "
+                  f"{r['stress_rms_diff'] / r['stress_rms']:.3f} ({r['stress_max_abs_diff']:.3g}) |")
     for q in ("stress", "pressure"):
         md += ["", f"{q}: rms z over the range {cmp_[q]['rms_z']:.2f} (z = mean difference / combined SE over states)", "",
                "| window | points | rms z | max |Δ mean| |", "|---|---|---|---|"]

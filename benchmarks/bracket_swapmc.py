@@ -43,7 +43,7 @@ CHAINS = {
            (D + "cont_above_phi0.650_s0.h5", "chain0", "above", 0, "from above s0, continued")],
     0.655: [(D + "ladder_phi0.655_s0.h5", "chain0", "below", None, "ladder from 0.65, s0"),
             ("docs/data/fig3_deep/prep/prep_phig0.655_s0.h5", "swapmc", "below", None, "deep preparation s0 (ladder)"),
-            (D + "above_phi0.655_s0.h5", "chain0", "above", 0, "a 0.66 state expanded, s0")],
+            (D + "above_phi0.655_s0.h5", "chain0", "above", 0, "a 0.66 state expanded, s0 (its 0.66 chain NOT settled: 9e6 sweeps, refused)")],
 }
 #: the settled Z at phi <= 0.63 (two settled-v2 chains each, docs/swapmc.md): for the slope
 SETTLED = {0.60: (24.144, 0.074), 0.62: (28.505, 0.099), 0.63: (30.673, 0.075)}
