@@ -73,20 +73,25 @@ def compare(pairs, upto):
         k = len(pairs)
         se = np.sqrt(c.var(0, ddof=1) / k + r.var(0, ddof=1) / k) if k > 1 else np.full(len(grid), np.nan)
         z = np.where(se > 0, (c.mean(0) - r.mean(0)) / np.where(se > 0, se, 1), 0.0)
+        # paired: the per-state differences (the same states), their mean against its own SE
+        dd = c - r
+        pse = dd.std(0, ddof=1) / math.sqrt(k) if k > 1 else np.full(len(grid), np.nan)
+        zp = np.where(pse > 0, dd.mean(0) / np.where(pse > 0, pse, 1), 0.0)
         win = []
         for a, b in zip(WINDOWS[:-1], WINDOWS[1:]):
             m = (grid > a) & (grid <= b)
             if m.any():
                 win.append(dict(window=[a, b], rms_z=float(np.sqrt(np.mean(z[m] ** 2))), points=int(m.sum()),
+                                rms_z_paired=float(np.sqrt(np.mean(zp[m] ** 2))),
                                 max_abs_diff=float(np.max(np.abs(c.mean(0) - r.mean(0))[m]))))
-        out[q] = dict(strain=grid, coarse_mean=c.mean(0), ref_mean=r.mean(0), se=se, z=z,
+        out[q] = dict(strain=grid, coarse_mean=c.mean(0), ref_mean=r.mean(0), se=se, z=z, z_paired=zp,
                       rms_z=float(np.sqrt(np.mean(z[1:] ** 2))) if len(z) > 1 else math.nan, windows=win)
     return out
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--from-stores", required=True, metavar="GLOB", help="archived fig3 samples (near jamming)")
+    ap.add_argument("--from-stores", required=True, nargs="+", metavar="GLOB", help="archived fig3 samples (near jamming)")
     ap.add_argument("--max-strain", type=float, default=0.05)
     ap.add_argument("--step", type=float, default=1e-4, help="the reference step (the paper's)")
     ap.add_argument("--work", default="runs/bench_step_n1000")
@@ -96,7 +101,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     from granshear.shear import aqs
 
-    files = sorted(glob.glob(a.from_stores))
+    files = sorted({f for g in a.from_stores for f in glob.glob(g)})
     if not files:
         ap.error(f"--from-stores {a.from_stores!r} matches no file")
     if not (0 < a.step < a.max_strain <= 0.25):
@@ -154,14 +159,19 @@ def main(argv=None):
           "σ: rms difference / rms σ (max abs difference) |",
           "|---|---|---|---|---|---|"]
     for r in rows:
-        md.append(f"| {r['store']} | {r['unjam_coarse']} / {r['unjam_ref']} | {r['rejam_coarse']} / {r['rejam_ref']} | "
+        def g(x):
+            return "—" if x is None else f"{x:.4g}"
+
+        md.append(f"| {r['store']} | {g(r['unjam_coarse'])} / {g(r['unjam_ref'])} | {g(r['rejam_coarse'])} / "
+                  f"{g(r['rejam_ref'])} | "
                   f"{r['coarse_wall']:.0f} / {r['ref_wall']:.0f} | {r['coarse_iterations']} / {r['ref_iterations']} | "
                   f"{r['stress_rms_diff'] / r['stress_rms']:.3f} ({r['stress_max_abs_diff']:.3g}) |")
     for q in ("stress", "pressure"):
         md += ["", f"{q}: rms z over the range {cmp_[q]['rms_z']:.2f} (z = mean difference / combined SE over states)", "",
-               "| window | points | rms z | max |Δ mean| |", "|---|---|---|---|"]
-        md += [f"| {w['window'][0]:g}–{w['window'][1]:g} | {w['points']} | {w['rms_z']:.2f} | {w['max_abs_diff']:.3g} |"
-               for w in cmp_[q]["windows"]]
+               "| window | points | rms z | rms z, paired (per-state differences / their SE) | max |Δ mean| |",
+               "|---|---|---|---|---|"]
+        md += [f"| {w['window'][0]:g}–{w['window'][1]:g} | {w['points']} | {w['rms_z']:.2f} | {w['rms_z_paired']:.2f} | "
+               f"{w['max_abs_diff']:.3g} |" for w in cmp_[q]["windows"]]
     out.with_suffix(".md").write_text("\n".join(md) + "\n")
     import matplotlib
 
