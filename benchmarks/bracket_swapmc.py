@@ -37,10 +37,12 @@ CHAINS = {
            (D + "ladder_phi0.640_s0.h5", "chain0", "below", None, "ladder from 0.63, s0"),
            (D + "ladder_phi0.640_s1.h5", "chain1", "below", None, "ladder from 0.63, s1"),
            (D + "above_phi0.640_s0.h5", "chain0", "above", 0, "the 0.65 ladder state expanded, s0 (all chunks)")],
-    0.65: [(D + "cont_below_phi0.650_s0.h5", "chain0", "below", 0, "ladder s0, continued after its settled-v2 pass"),
-           ("docs/data/fig3_deep/prep/prep_phig0.65_s0.h5", "swapmc", "below", None, "deep preparation s0 (ladder)"),
-           (D + "above_phi0.650_s0.h5", "chain0", "above", None, "the 0.655 ladder state expanded, s0"),
-           (D + "cont_above_phi0.650_s0.h5", "chain0", "above", 0, "from above s0, continued")],
+    # (a chain continued after its pass is one trajectory: its latest window stands for it)
+    0.65: [(D + "cont_below2_phi0.650_s0.h5", "chain0", "below", 0,
+            "ladder s0, continued twice after its settled-v2 pass (the latest segment)"),
+           (D + "cont_deep_phi0.650_s0.h5", "chain0", "below", 0, "deep preparation s0, continued after its pass"),
+           (D + "cont_above_phi0.650_s0.h5", "chain0", "above", None,
+            "the 0.655 ladder state expanded, s0, continued (its settled window)")],
     0.655: [(D + "ladder_phi0.655_s0.h5", "chain0", "below", None, "ladder from 0.65, s0"),
             ("docs/data/fig3_deep/prep/prep_phig0.655_s0.h5", "swapmc", "below", None, "deep preparation s0 (ladder)"),
             (D + "above_phi0.655_s0.h5", "chain0", "above", 0, "a 0.66 state expanded, s0 (its 0.66 chain NOT settled: 9e6 sweeps, refused)")],
@@ -71,10 +73,14 @@ def main(argv=None):
                 missing.append(path)
                 continue
             cp = _copy(path, tmp)
-            ws.append(ChainWindow.from_store(cp, run, side, first=first, label=label))
+            try:
+                ws.append(ChainWindow.from_store(cp, run, side, first=first, label=label))
+            except ValueError as e:  # (a chain without a finished chunk yet)
+                missing.append(f"{path} ({e})")
+                continue
             if ref is None:  # (BMCSL of the chains' diameter multiset)
                 st = Store(cp, create=False)
-                ref = float(bmcsl(phi, st.read_packing(st.run_attrs(run)["result"]["chunks"][0]).diameters))
+                ref = float(bmcsl(phi, st.read_packing(f"{run}.00").diameters))
         b = bracket(ws, sigma=a.sigma, max_err=a.max_err) if ws else None
         row = dict(phi=phi, bmcsl=ref, missing=missing, **(b.scalars() if b else dict(passed=False)))
         if b is not None and b.passed:

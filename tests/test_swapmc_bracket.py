@@ -224,22 +224,24 @@ def test_between_chain_scatter_widens_the_errors_but_not_the_sides_difference():
     assert excess_variance([([1.0, 1.01, 0.99], [0.1] * 3)]) == 0.0 and excess_variance([([1.0], [0.1])]) == 0.0
 
 
-def test_tabulated_bracket_is_what_the_archived_chains_give():
-    """The table's phi = 0.64 entry is the bracket of the archived chains it names (read from
-    copies), rounded as tabulated: closed, Z and its error within the rounding."""
+@pytest.mark.parametrize("phi,sides,firsts", [(0.64, ("below", "below", "below", "above"), (0, None, None, 0)),
+                                               (0.65, ("below", "below", "above"), (0, 0, None))])
+def test_tabulated_bracket_is_what_the_archived_chains_give(phi, sides, firsts):
+    """Each table entry is the bracket of the archived chains it names (read from copies),
+    rounded as tabulated: closed (max_err 0.3), Z and its error within the rounding."""
     import shutil
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    e = bracketed_z(1000, 3, 0.64, 0.2)
+    e = bracketed_z(1000, 3, phi, 0.2)
     ws = []
-    for f, side, first in zip(e["chains"], ("below", "below", "below", "above"), (0, None, None, 0)):
+    for f, side, first in zip(e["chains"], sides, firsts):
         cp = Path(shutil.copy(root / f, Path(pytest.importorskip("tempfile").mkdtemp()) / Path(f).name))
         run = "chain1" if f.endswith("_s1.h5") else "chain0"
         ws.append(ChainWindow.from_store(cp, run, side, first=first))
-    b = bracket(ws)
+    b = bracket(ws, max_err=0.3)
     assert b.passed and b.z == pytest.approx(e["z"], abs=0.006) and b.z_err == pytest.approx(e["z_err"], abs=0.006)
-    r = eos_rule(1000, 3, 0.64)
+    r = eos_rule(1000, 3, phi)
     assert r.z_eq == e["z"] and r.z_eq_err == e["z_err"] and r.name == "settled-eos-v1"
 
 

@@ -26,6 +26,14 @@ BRACKETED_Z: dict = {
                                                             "docs/data/swapmc_deep/ladder_phi0.640_s1.h5",
                                                             "docs/data/swapmc_deep/above_phi0.640_s0.h5"],
                                source="benchmarks/results/swapmc_bracket.json (benchmarks/bracket_swapmc.py)"),
+    # phi = 0.65: from below the bench's ladder chain continued twice past its settled-v2 pass (its
+    # latest 2.7e7 sweeps, 36.88) and the deep preparation continued (37.36, still falling); from
+    # above the 0.655 ladder state expanded and continued (settled window 36.70): sides 37.02 +-
+    # 0.22 and 36.70 +- 0.27 (between-chain sd 0.24), -0.9 sigma: closed. BMCSL 36.99 (-0.3 %).
+    (1000, 3, 0.65, 0.2): dict(z=36.89, z_err=0.17, chains=["docs/data/swapmc_deep/cont_below2_phi0.650_s0.h5",
+                                                            "docs/data/swapmc_deep/cont_deep_phi0.650_s0.h5",
+                                                            "docs/data/swapmc_deep/cont_above_phi0.650_s0.h5"],
+                               source="benchmarks/results/swapmc_bracket.json (benchmarks/bracket_swapmc.py)"),
 }
 
 
