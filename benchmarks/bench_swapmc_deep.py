@@ -229,8 +229,9 @@ def merge(paths, out: Path) -> int:
     chart(summary, rows, grow(n, 3, 0.5, seed=0).diameters, out.with_suffix(".png"))
     md = markdown(rows) + "".join(
         f"\nφ = {t['phi']}: Z from below {t['z_below']:.2f} ± {t['z_below_err']:.2f} ({t['chains_below']} chains), "
-        f"from above {t['z_above']:.2f} ± {t['z_above_err']:.2f} ({t['chains_above']}): {t['sigma']:+.1f}σ — "
-        + (f"bracket closed, Z = {t['z']:.2f} ± {t['z_err']:.2f}\n" if t.get("closed") else "bracket open\n")
+        f"from above {t['z_above']:.2f} ± {t['z_above_err']:.2f} ({t['chains_above']}): {t['sigma']:+.1f}σ "
+        "(every passed row's settled window; a continued chain appears once per segment: the bracket that counts, "
+        "one window per trajectory, is benchmarks/bracket_swapmc.py's, results/swapmc_bracket.md)\n"
         for t in res["two_sided"])
     out.with_suffix(".md").write_text(md)
     print(md)
