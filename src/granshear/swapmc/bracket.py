@@ -90,7 +90,7 @@ class ChainWindow:
     def __post_init__(self):
         if self.side not in SIDES:
             raise ValueError(f"side must be one of {SIDES} (how the chain approached phi), got {self.side!r}")
-        window_mean(self.z, self.z_err, self.sweeps)
+        object.__setattr__(self, "_stats", window_mean(self.z, self.z_err, self.sweeps))  # (validates, once)
 
     @property
     def chunks(self) -> int:
@@ -98,13 +98,12 @@ class ChainWindow:
 
     def mean(self) -> tuple:
         """(Z, error) of the window (`window_mean`)."""
-        m, e, _ = window_mean(self.z, self.z_err, self.sweeps)
-        return m, e
+        return self._stats[:2]
 
     @property
     def lag1(self) -> float:
         """The chunks' bias-corrected lag-1 autocorrelation of Z (nan below 4 chunks)."""
-        return window_mean(self.z, self.z_err, self.sweeps)[2]
+        return self._stats[2]
 
     @classmethod
     def from_chunks(cls, chunks: Sequence[dict], side: str, label: str = "", first: int = 0):
@@ -124,14 +123,13 @@ class ChainWindow:
         rule, or without a verdict, needs ``first``)."""
         from ..store import Store
 
+        from .chain import finished_chunks
+
         st = Store(path, create=False)
         a = st.run_attrs(run_name)
         if a.get("kind") != "swapmc_chain":
             raise ValueError(f"{path}: '{run_name}' is not a swap-MC chain record (kind {a.get('kind')!r})")
-        rows, k = [], 0
-        while st.has_run(f"{run_name}.{k:02d}") and st.run_attrs(f"{run_name}.{k:02d}").get("complete"):
-            rows.append(st.run_attrs(f"{run_name}.{k:02d}")["result"])
-            k += 1
+        rows = [st.run_attrs(name)["result"] for name in finished_chunks(st, run_name)]
         if first is None:
             v = (a.get("result") or {}).get("verdict") or {}
             if v.get("passed") and v.get("settled_chunk") is not None:

@@ -35,7 +35,8 @@ from .rule import SettledRule, Verdict, chunk_blocks, judge, resolve_rule
 from .state import DEFAULT_SKIN
 from .tuning import TUNE_BLOCK
 
-__all__ = ["equilibrate_until", "sample_chain", "stationarity", "stored_rule", "assess_stored", "ChainResult",
+__all__ = ["equilibrate_until", "sample_chain", "stationarity", "stored_rule", "assess_stored", "finished_chunks",
+           "ChainResult",
            "ChainSamples", "INDEPENDENT_FS"]
 
 #: consecutive samples count as independent when F_s(k_peak) between them is below this (= the
@@ -279,6 +280,16 @@ def stored_rule(store, run_name: str):
     return store.run_attrs(run_name)["params"].get("rule")
 
 
+def finished_chunks(store, run_name: str) -> list:
+    """The names of the finished chunks ``<run_name>.<kk>`` of a stored chain, in order (up to the
+    first one that is missing or unfinished)."""
+    out, k = [], 0
+    while store.has_run(f"{run_name}.{k:02d}") and store.run_attrs(f"{run_name}.{k:02d}").get("complete"):
+        out.append(f"{run_name}.{k:02d}")
+        k += 1
+    return out
+
+
 def assess_stored(store, run_name: str, rule="settled-v2", min_tau: Optional[float] = None) -> Verdict:
     """What ``rule`` says of the chain stored as ``run_name`` (its finished chunks ``<run_name>.<kk>``),
     read only: a report, e.g. the settled-v2 verdict on a chain made by the legacy rule. Nothing
@@ -293,9 +304,8 @@ def assess_stored(store, run_name: str, rule="settled-v2", min_tau: Optional[flo
         raise ValueError("assess_stored judges by a settled-v2 rule; the legacy verdict is the chain's own status")
     p = store.run_attrs(run_name)["params"]
     n, d, phi = int(p["n"]), int(p["d"]), float(p["phi"])
-    chunks, blocks, used, k = [], [], 0, 0
-    while store.has_run(f"{run_name}.{k:02d}") and store.run_attrs(f"{run_name}.{k:02d}").get("complete"):
-        name = f"{run_name}.{k:02d}"
+    chunks, blocks, used = [], [], 0
+    for name in finished_chunks(store, run_name):
         r = store.run_attrs(name)["result"]
         arr = store.read_arrays(name)
         tau = float("nan") if r.get("tau_alpha") is None else float(r["tau_alpha"])
@@ -303,7 +313,6 @@ def assess_stored(store, run_name: str, rule="settled-v2", min_tau: Optional[flo
         chunks.append(dict(name=name, tau_alpha=tau, sweeps=int(r["sweeps"])))
         blocks.append(dict(chunk_blocks(int(r["sweeps"]), arr["gap_hist"], arr["gap_counts"], t0), t0=t0))
         used = t0 + int(r["sweeps"])
-        k += 1
     if not chunks:
         raise ValueError(f"{store.path}: chain '{run_name}' has no finished chunk")
     xi = P.default_xi_max(phi, np.sort(store.read_packing(chunks[0]["name"]).diameters), d)
