@@ -367,8 +367,9 @@ class Verdict:
         return out
 
 
-def _window(k, chunks, blocks, rule, min_tau, z_of):
-    """Evaluate the window chunks[k:]: (Verdict or None if it has a chunk without tau_alpha)."""
+def _window(k, chunks, blocks, rule, min_tau, z_of, chunk_z):
+    """Evaluate the window chunks[k:]: (Verdict or None if it has a chunk without tau_alpha);
+    ``chunk_z``: Z of each chunk (its own gap histograms)."""
     win = chunks[k:]
     taus = np.array([c["tau_alpha"] for c in win], float)
     if not np.all(np.isfinite(taus)):
@@ -387,7 +388,7 @@ def _window(k, chunks, blocks, rule, min_tau, z_of):
     v.z = float(z_of(hist.sum(0), cnt.sum()))
     if tr is not None:
         v.z_err = tr.mean_err
-    zc = np.array([z_of(b["hist"].sum(0), b["counts"].sum()) for b in blocks[k:]], float)
+    zc = chunk_z[k:]
     scatter = float(np.std(zc, ddof=1) / math.sqrt(len(zc))) if len(zc) > 1 and np.all(np.isfinite(zc)) else math.nan
     v.z_chunks_err = float(np.nanmax([v.z_err, scatter]))
     if tr is None:
@@ -419,8 +420,9 @@ def judge(chunks: list, blocks: list, rule: SettledRule, min_tau: float, z_of: C
         return Verdict(passed=False, reasons=[f"{K} chunk(s): the rule needs >= min_chunks = {rule.min_chunks} "
                                               "with tau_alpha measured in each"], rule=rule.params())
     first_flat, last = None, None
+    chunk_z = np.array([z_of(b["hist"].sum(0), b["counts"].sum()) for b in blocks], float)
     for k in range(K - rule.min_chunks + 1):
-        v = _window(k, chunks, blocks, rule, min_tau, z_of)
+        v = _window(k, chunks, blocks, rule, min_tau, z_of, chunk_z)
         if v is None:
             continue
         last = v
