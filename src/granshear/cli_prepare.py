@@ -51,18 +51,20 @@ def _prepare_chain(args, dist, store, name):
     from .swapmc import equilibrate_until
     from .swapmc.eos import eos_rule
 
+    from .pipeline import MAX_SWEEPS_FACTOR
+
+    window = args.swap_window if args.swap_window > 0 else None
     rule = args.rule or "settled-v2"
     if rule == "settled-eos-v1":
         if args.distribution != "powerlaw" or args.species != 64:
             raise ValueError("--rule settled-eos-v1: the bracketed Z is tabulated for the default size distribution "
                              "(--distribution powerlaw --species 64) only")
-        rule = eos_rule(args.n, args.d, args.phi_g, args.swap_window if args.swap_window > 0 else None)
-    max_sweeps = args.max_sweeps if args.max_sweeps is not None else 8 * args.sweeps
+        rule = eos_rule(args.n, args.d, args.phi_g, window)
+    max_sweeps = args.max_sweeps if args.max_sweeps is not None else MAX_SWEEPS_FACTOR * args.sweeps
     if max_sweeps < args.sweeps:
         raise ValueError(f"--max-sweeps ({max_sweeps}) must be >= --sweeps ({args.sweeps}), the first chunk")
     r = equilibrate_until(args.n, args.d, args.phi_g, args.min_tau, seed=args.seed, swap_fraction=args.swap_fraction,
-                          swap_window=args.swap_window if args.swap_window > 0 else None, distribution=dist,
-                          first_sweeps=args.sweeps, tune_sweeps=args.tune_sweeps, max_sweeps=max_sweeps, rule=rule,
+                          swap_window=window, distribution=dist, first_sweeps=args.sweeps, tune_sweeps=args.tune_sweeps, max_sweeps=max_sweeps, rule=rule,
                           store=store, run_name=name, checkpoint_every=args.checkpoint_every,
                           checkpoint_seconds=args.checkpoint_seconds, overwrite=args.overwrite,
                           progress=not args.quiet)
@@ -110,7 +112,7 @@ def add_parsers(sub):
                    help="with --min-tau: the equilibration rule (default settled-v2; settled-eos-v1 also holds Z to the "
                         "bracketed equilibrium Z tabulated for (N, d, phi_g, swap window), docs/swapmc.md)")
     p.add_argument("--max-sweeps", type=arg_int(1), default=None,
-                   help="with --min-tau: the chain's budget of sweeps (default 8 x --sweeps; raise it to continue a "
+                   help="with --min-tau: the chain's budget of sweeps (default 8 x --sweeps, the pipeline's; raise it to continue a "
                         "refused chain)")
     p.add_argument("--out", default="runs/prepare.h5", help="HDF5 store (created if missing, never truncated)")
     p.add_argument("--name", default=None, help="run/packing name (default phig<phi>_n<N>_d<d>_s<seed>)")

@@ -173,25 +173,27 @@ def _check_eq_rule(t: dict):
         raise ValueError(f"eq_rule must be None (the default, {EQ_RULE!r}) or one of {list(EQ_RULES)}, got {v!r}")
     if t.get("min_tau") is None or t["phi_g"] is None:
         raise ValueError("eq_rule needs min_tau and phi_g: it is the rule that judges a swap-MC chain")
-    if v == "settled-eos-v1":
-        from .swapmc.eos import eos_rule
-
-        eos_rule(int(t["n"]), int(t["d"]), float(t["phi_g"]), t["swap_window"])
+    _new_chain_rule(t)  # (settled-eos-v1 without a tabulated bracket: ValueError here, before any work)
 
 
-def _chain_rule(st, t: Optional[dict] = None):
-    """The rule of the min_tau chain in store ``st``: its own if one is stored (None = legacy,
-    chains made before the rule was recorded), else the task's ``eq_rule`` (settled-eos-v1: with
-    the tabulated bracketed Z) or `EQ_RULE`, as params."""
-    if st is not None and st.has_run("swapmc") and st.run_attrs("swapmc").get("kind") == "swapmc_chain":
-        return st.run_attrs("swapmc")["params"].get("rule")
+def _new_chain_rule(t: Optional[dict]):
+    """The rule a new chain of task ``t`` is made with: its ``eq_rule`` (settled-eos-v1: with the
+    bracketed Z tabulated for its state point) or `EQ_RULE`."""
     from .swapmc.rule import resolve_rule
 
     if t is not None and t.get("eq_rule") == "settled-eos-v1":
         from .swapmc.eos import eos_rule
 
-        return eos_rule(int(t["n"]), int(t["d"]), float(t["phi_g"]), t["swap_window"]).params()
-    return resolve_rule((t or {}).get("eq_rule") or EQ_RULE).params()
+        return eos_rule(int(t["n"]), int(t["d"]), float(t["phi_g"]), t["swap_window"])
+    return resolve_rule((t or {}).get("eq_rule") or EQ_RULE)
+
+
+def _chain_rule(st, t: Optional[dict] = None):
+    """The rule of the min_tau chain in store ``st``: its own if one is stored (None = legacy,
+    chains made before the rule was recorded), else `_new_chain_rule`'s, as params."""
+    if st is not None and st.has_run("swapmc") and st.run_attrs("swapmc").get("kind") == "swapmc_chain":
+        return st.run_attrs("swapmc")["params"].get("rule")
+    return _new_chain_rule(t).params()
 
 
 def _rule_kw(rule) -> dict:
