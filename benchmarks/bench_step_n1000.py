@@ -43,12 +43,7 @@ def read_state(path):
         shutil.copyfile(path, cp)
         st = Store(cp, create=False)
         pk = st.read_run_packing("quench", "p0")
-        log = st.read_log("shear") if hasattr(st, "read_log") else None
-        if log is None:
-            import h5py
-
-            with h5py.File(cp, "r") as h:
-                log = {k: np.asarray(h["runs/shear/log"][k]) for k in h["runs/shear/log"]}
+        log = st.read_log("shear")
         params = st.run_attrs("shear")["params"]
     return pk, {k: np.asarray(v) for k, v in log.items()}, params
 
@@ -119,10 +114,7 @@ def main(argv=None):
         if a.analyse_only:
             if not store.has_run("ref"):
                 continue
-            import h5py
-
-            with h5py.File(store.path, "r", locking=False) as h:
-                ref = {k: np.asarray(h["runs/ref/log"][k]) for k in h["runs/ref/log"]}
+            ref = {k: np.asarray(v) for k, v in store.read_log("ref").items()}
         else:
             r = aqs(pk, a.max_strain, a.step, k_v=float(params["k_v"]), pair=params["pair"], store=store, run="ref",
                     tol=float(m["tol"]), maxiter=int(m["maxiter"]), progress=True)
