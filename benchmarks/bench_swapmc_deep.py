@@ -336,29 +336,23 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     seeds = args.seeds if args.seeds is not None else list(range(args.chains))
-    if args.cont:
-        if args.side is None:
-            ap.error("--continue needs --side below|above (how the continued chain approached phi)")
-        made = []
-        for seed in seeds:
-            src, source = ladder_source(args.cont, seed, args.ladder_run)
-            for phi, first in zip(args.phi, firsts):
-                if abs(src.phi - phi) > 1e-9:
-                    ap.error(f"--continue: the stored state is at phi = {src.phi:.6f}, not {phi}")
-                made.append(run_chain(args, phi, seed, first, work, start=src, source=source,
-                                      kind=f"continued_{args.side}"))
-        rows = [m[0] for m in made]
-    elif args.from_above:
+    if args.cont or args.from_above:  # (one chain per seed and phi from a stored chain's final state)
         from granshear.swapmc import compress
 
+        if args.cont and args.side is None:
+            ap.error("--continue needs --side below|above (how the continued chain approached phi)")
+        opt = "--continue" if args.cont else "--from-above"
         made = []
         for seed in seeds:
-            src, source = ladder_source(args.from_above, seed, args.ladder_run)
+            src, source = ladder_source(args.cont or args.from_above, seed, args.ladder_run)
             for phi, first in zip(args.phi, firsts):
-                if not src.phi > phi:
-                    ap.error(f"--from-above: the stored state is at phi = {src.phi:.4f}, not above {phi}")
-                made.append(run_chain(args, phi, seed, first, work, start=compress(src, phi, seed=seed),
-                                      source=source, kind="from_above"))
+                if args.cont and abs(src.phi - phi) > 1e-9:
+                    ap.error(f"{opt}: the stored state is at phi = {src.phi:.6f}, not {phi}")
+                if args.from_above and not src.phi > phi:
+                    ap.error(f"{opt}: the stored state is at phi = {src.phi:.4f}, not above {phi}")
+                start = src if args.cont else compress(src, phi, seed=seed)
+                made.append(run_chain(args, phi, seed, first, work, start=start, source=source,
+                                      kind=f"continued_{args.side}" if args.cont else "from_above"))
         rows = [m[0] for m in made]
     elif args.ladder:
         if "{seed}" not in args.ladder:
