@@ -78,12 +78,12 @@ PRESETS = {
     "small": dict(n=64, d=3, phi_g=[0.55, 0.60, 0.62], p0=[1e-2, 10.0], samples=2, sweeps=2000, max_strain=0.3,
                   step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-3, dphi_min=1e-5, dphi_p=1e-4,
                   tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                  aqs_maxiter=1_000_000, shared_jamming=True),
+                  aqs_maxiter=1_000_000, quench_maxiter=1_000_000, shared_jamming=True),
     # demo: swap_window = 0.2 (restricted swaps, same equilibrium, ~2x faster relaxation; docs/swapmc.md)
     "demo": dict(n=256, d=3, phi_g=[0.58, 0.61, 0.63], p0=[1e-2, 10.0], samples=3, sweeps=300000, swap_window=0.2,
                  max_strain=0.2, step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
                  dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                 aqs_maxiter=1_000_000),
+                 aqs_maxiter=1_000_000, quench_maxiter=1_000_000),
     # local: N = 1000 (the 'central' preset) costs far more than 2 hours, so the 2-hour preset uses
     # N = 500 and d_eps = 2e-3; 6 samples per point (8 measured at ~2.5 h: one N = 500 sample at
     # P0 = 1e-2 takes ~7 min on a loaded core, 70 % of it AQS). The fidelity atlas finds d_eps =
@@ -96,7 +96,7 @@ PRESETS = {
                   sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
                   step=2e-3, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                  aqs_maxiter=1_000_000),
+                  aqs_maxiter=1_000_000, quench_maxiter=1_000_000),
     # central: the headline run of issue 17 (N = 1000, 8 samples per point), longer than a session
     # on 2 cores and resumable. Swap MC: min_tau = 3, i.e. every preparation runs in chunks until
     # it covers >= 3 tau_alpha measured from its own F_s AND its Z is stationary over the last two
@@ -112,7 +112,7 @@ PRESETS = {
                     sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
                     step=[5e-4, 2e-3], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
                     dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                    aqs_maxiter=1_000_000),
+                    aqs_maxiter=1_000_000, quench_maxiter=1_000_000),
     # deep: the central run continued (its grid and every per-sample key as `central`, so its 64
     # finished samples are the same tasks and are read back: restore docs/data/fig3_central into
     # --out first), and `groups`: the deepest states (0.65, 0.655), 8 more samples at the ends of
@@ -134,6 +134,7 @@ PRESETS = {
                  sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
                  step=[5e-4, 2e-3], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
                  dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None, aqs_maxiter=10_000_000,
+                 quench_maxiter=1_000_000,
                  groups=[dict(phi_g=[0.65, 0.655], p0=[1e-2], seeds=[0, 8], sweeps=[4_000_000, 7_000_000],
                               max_sweeps=[60_000_000, 120_000_000], ladder_from=[0.64, 0.65],
                               snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True, eq_rule="settled-eos-v1"),
@@ -153,18 +154,22 @@ PRESETS = {
     # 0.62 (swap MC by the central run's rule), sheared only to 0.02 -- their eps = 0 packings are
     # the references. Steps and tolerances as `central`; N = 8000 costs ~8-20x an N = 1000 sample
     # per step (run it with --only to take the quenches first; `--estimate-only` states the cost).
-    # Checkpoints: the quench every 50 minimisations (~20 s each at N = 8000: a kill loses <= ~15
-    # min, not the whole quench), the AQS every 5 steps
+    # Checkpoints: the quench every 50 minimisations (~1 s each at N = 8000 far from jamming, minutes
+    # to an hour near phi_j: docs/reliability.md), the AQS every 5 steps. quench_maxiter = 1e7:
+    # near phi_j one FIRE minimisation of the random start ran out of 1e6 iterations (mean residual
+    # force 2.6e-7 vs 1e-11, ~1 h at ~3.5 ms per iteration): a budget, not identity, so the stored
+    # search resumes from its last checkpoint with it
     "reference": dict(n=8000, d=3, phi_g=[0.60, 0.62], p0=[1e-2], samples=1, sweeps=[30000, 140000], min_tau=3.0,
                       swap_window=0.2, max_strain=0.02, step=[5e-4], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98,
                       dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                      aqs_maxiter=10_000_000, shared_jamming=True, quench_checkpoint_every=50, checkpoint_every=5,
+                      aqs_maxiter=10_000_000, quench_maxiter=10_000_000, shared_jamming=True,
+                      quench_checkpoint_every=50, checkpoint_every=5,
                       groups=[dict(phi_g="none", p0=[1e-2], seeds=[0, 1], max_strain=0.2,
                                    snapshot_strains=[0.0, 0.1, 0.2], shared_jamming=True)]),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=[1e-2, 10.0], samples=96,
                   sweeps=100000, max_strain=0.5, step=1e-4, phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4,
                   dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, max_step=0.0, aqs_minimizer=None,
-                  aqs_maxiter=1_000_000, checkpoint_every=5, quench_checkpoint_every=50),
+                  aqs_maxiter=1_000_000, quench_maxiter=1_000_000, checkpoint_every=5, quench_checkpoint_every=50),
 }
 
 
@@ -523,6 +528,10 @@ def tasks_for(p: dict) -> list:
 
     budget = ({} if p.get("aqs_maxiter", FireParams.maxiter) == FireParams.maxiter
               else dict(aqs_maxiter=int(p["aqs_maxiter"])))
+    # quench_maxiter: the same for every FIRE minimisation of the quench and its jamming search
+    # (--set quench_maxiter=10000000 resumes a quench or search that stopped on one that ran out)
+    if p.get("quench_maxiter", FireParams.maxiter) != FireParams.maxiter:
+        budget["quench_maxiter"] = int(p["quench_maxiter"])
     # checkpoint_every: AQS steps between checkpoints (part of a shear's identity; only the presets
     # that name it carry it, so the tasks of the runs made before are unchanged): what a killed
     # sample loses. The paper preset's N = 8000 steps take minutes, so it checkpoints every 5

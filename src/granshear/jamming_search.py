@@ -41,7 +41,7 @@ import numpy as np
 from .packing import Packing, require_distinct_positions
 from .provenance import provenance, to_jsonable
 from .quench import (COMPRESSION_FIELDS, LOG_KEYS, MEMORY_KEY, STATE_KEY, QuenchProtocol, _begin, _checkpoint,
-                     _open_session, _protocol, _run, _storable, check_search, quench_params)
+                     _open_session, _protocol, _run, _storable, check_search, quench_params, require_stored)
 
 __all__ = ["JammingSearch", "jamming_search", "read_jamming_search", "search_params", "check_search",
            "COMPRESSION_FIELDS", "KIND"]
@@ -109,7 +109,7 @@ def jamming_search(packing: Packing, protocol: Optional[QuenchProtocol] = None, 
     require_distinct_positions(packing, "the jamming search's start packing")  # (before a run is created)
     params = search_params(proto)
     if store is not None and resume and not overwrite and store.has_run(run):
-        a = store.require_params(run, params, kind=KIND)
+        a = require_stored(store, run, params, KIND)  # (the FIRE budget may differ)
         if a.get("complete"):
             js = read_jamming_search(store, run)
             check_search(js, packing, quench_params(proto, 1.0))

@@ -21,7 +21,8 @@ from .lammps_runtime import FireParams, LammpsSession, MinimizeResult
 from .packing import to_cartesian, to_fractional
 
 __all__ = ["MINIMIZERS", "NewtonParams", "PlbfgsParams", "SwitchParams", "resolve_minimizer", "stored_minimizer",
-           "relax", "relax_switch", "switch_branch", "note_minimum", "UNJAMMED_FROM", "BUDGET_FIELDS", "same_but_budget"]
+           "relax", "relax_switch", "switch_branch", "note_minimum", "UNJAMMED_FROM", "BUDGET_FIELDS", "same_but_budget",
+           "record_budget_change"]
 
 #: name -> one-line description of every minimiser ``minimizer=`` accepts (``None`` = the default).
 MINIMIZERS = {
@@ -213,6 +214,21 @@ def same_but_budget(stored: dict, requested: dict) -> bool:
                 for d in (stored, requested) for pre in _PARAM_CLASSES)
     rest = lambda d: {k: v for k, v in d.items() if k not in BUDGET_FIELDS}  # noqa: E731
     return plain and rest(stored) == rest(requested)
+
+
+def record_budget_change(st, run, attrs, started: dict, requested: dict) -> dict:
+    """Append to run ``run``'s ``budget_changes`` (a list in its attrs) the minimiser budget
+    ``requested`` (`BUDGET_FIELDS`), from the row after its last complete one (an AQS step, a
+    quench minimisation), when it is not the one in force (``started``, the run's own, or the last
+    change); returns the run's attrs as they are now. The run's ``params`` keep the budget it was
+    started with; each row's ``iterations`` column shows what it used."""
+    log = list(attrs.get("budget_changes") or [])
+    if (log[-1]["budget"] if log else started) == requested:
+        return attrs
+    entry = dict(from_step=int(attrs.get("last_complete_step", -1)) + 1, budget=dict(requested),
+                 time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    st.set_run_attrs(run, budget_changes=log + [entry])
+    return st.run_attrs(run)
 
 
 def resolve_minimizer(minimizer=None, **fire) -> FireParams:

@@ -11,6 +11,7 @@ Used by `granshear.ensemble` and the workflow scenes.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from pathlib import Path
@@ -24,8 +25,8 @@ SAMPLE_DEFAULTS = dict(
     n=128, d=3, phi_g=None, phi_start=0.62, sweeps=2000, swap_fraction=0.2, swap_window=None, p0=1e-2, max_strain=0.3,
     step=1e-3, seed=0, k_v=1e3, tol=1e-11, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, snapshot_strains=(), prep=None,
     max_step=None, min_tau=None, max_sweeps=None, aqs_minimizer=None, aqs_maxiter=None, checkpoint_every=None,
-    quench_checkpoint_every=None, shared_jamming=None, ladder_from=None, ladder_prep=None, eq_rule=None,
-    chain_spacing=None, chain_prev=None,
+    quench_maxiter=None, quench_checkpoint_every=None, shared_jamming=None, ladder_from=None, ladder_prep=None,
+    eq_rule=None, chain_spacing=None, chain_prev=None,
 )
 # NOTE: max_step (None = the paper's fixed steps; a strain = event-resolved adaptive AQS steps,
 # `granshear.shear.control.AdaptiveSteps`) is recorded on the sample only when set, so a task
@@ -44,6 +45,11 @@ SAMPLE_DEFAULTS = dict(
 # is bit for bit the same with a larger one), so it is left out of the comparison with a stored
 # sample and may be raised to resume a sample whose step ran out of it; the shear run records
 # each change (``budget_changes``)
+# quench_maxiter (None = FireParams' default, 1e6) is the same budget for every FIRE minimisation of
+# the quench and of its jamming search (`granshear.quench.fire_differences`): left out of the
+# comparison with a stored quench or search in the same way, so a search or quench that stopped on
+# an unconverged minimisation resumes from its last checkpoint with a larger one (the run records
+# each change, ``budget_changes``, from the minimisation on which it applies)
 # checkpoint_every (None = the shear's default, 50 steps) is the AQS checkpoint interval: part of
 # the shear run's identity (the LAMMPS restarts fall there), so recorded only when set, like the
 # others. A checkpoint costs ~0.08 s (docs/reliability.md); a killed sample loses the steps since
@@ -74,10 +80,10 @@ SAMPLE_DEFAULTS = dict(
 # digest, spacing, tau_alpha, delta, F_s) is the store's run `CHAIN_RUN`. A chain of N samples
 # costs one equilibration + (N - 1) x spacings instead of N equilibrations (docs/swapmc.md).
 OPTIONAL_NONE = ("max_step", "min_tau", "max_sweeps", "aqs_minimizer", "aqs_maxiter", "checkpoint_every",
-                 "quench_checkpoint_every", "shared_jamming", "ladder_from", "ladder_prep", "eq_rule",
+                 "quench_maxiter", "quench_checkpoint_every", "shared_jamming", "ladder_from", "ladder_prep", "eq_rule",
                  "chain_spacing", "chain_prev")
 #: task keys that bound the effort only, never the result: not compared with a stored sample
-BUDGET_KEYS = ("aqs_maxiter", "max_sweeps")
+BUDGET_KEYS = ("aqs_maxiter", "max_sweeps", "quench_maxiter")
 # NOTE: max_sweeps (a min_tau chain's bound) is a budget too: a chain is the same chain whatever
 # the bound (stored chunks keep their lengths), so raising it continues a preparation refused for
 # running out of it (`swapmc.chain._record_chain`) instead of making another task
@@ -107,7 +113,8 @@ LOCATION_KEYS = ("prep", "ladder_prep", "source", "chain_prev")
 CHAIN_RUN = "chain_link"
 #: the task keys that fix the shared jamming search of a ``shared_jamming`` preparation beside
 #: `PREP_KEYS` (which fix its start; phi_start: a random start's)
-SEARCH_KEYS = ("phi_start", "k_v", "tol", "dphi0", "dphi_min", "quench_checkpoint_every", "shared_jamming")
+SEARCH_KEYS = ("phi_start", "k_v", "tol", "dphi0", "dphi_min", "quench_checkpoint_every", "shared_jamming",
+               "quench_maxiter")
 #: the run holding a shared jamming search (in a preparation's store, and copied into each sample's)
 SEARCH_RUN = "jamming"
 
@@ -125,7 +132,33 @@ def _check_shared_jamming(t: dict):
 def _search_kw(t: dict) -> dict:
     """The protocol keywords of task ``t``'s jamming search (its quench's, without dphi_p)."""
     ck = {} if t["quench_checkpoint_every"] is None else dict(checkpoint_every=int(t["quench_checkpoint_every"]))
-    return dict(k_v=t["k_v"], tol=t["tol"], dphi0=t["dphi0"], dphi_min=t["dphi_min"], **ck)
+    return dict(k_v=t["k_v"], tol=t["tol"], dphi0=t["dphi0"], dphi_min=t["dphi_min"], **ck, **_quench_budget(t))
+
+
+def _quench_budget(t: dict) -> dict:
+    """The FIRE budget keyword of task ``t``'s quench and jamming search (only when set)."""
+    return {} if t.get("quench_maxiter") is None else dict(maxiter=int(t["quench_maxiter"]))
+
+
+@contextlib.contextmanager
+def _quench_budget_note(st, t: dict):
+    """Name the way on when a quench's (or its jamming search's) minimisation runs out of its FIRE
+    budget: the note on the `NotConvergedError` says which task key raises it."""
+    from .lammps_runtime import FireParams, NotConvergedError
+
+    try:
+        yield
+    except NotConvergedError as exc:
+        if "budget maxiter" in str(exc):
+            now = t.get("quench_maxiter") or FireParams.maxiter
+            every = t.get("quench_checkpoint_every")
+            kept = (f"up to its last checkpoint are stored (every {every} minimisations)" if every else
+                    "are not kept (quench_checkpoint_every is unset: it starts again)")
+            exc.add_note(f"{st.path}: the quench's minimisations {kept}. "
+                         f"Resume it with a larger FIRE budget, task key quench_maxiter (now {now}; a scene: "
+                         f"--set quench_maxiter={10 * now}): a budget is not physics, every minimisation that "
+                         "converged stays bit for bit the same (the run records the change, budget_changes)")
+        raise
 
 
 def _search_is_for(st, t: dict, start) -> bool:
@@ -134,14 +167,14 @@ def _search_is_for(st, t: dict, start) -> bool:
 
     from .jamming_search import KIND, search_params
     from .provenance import to_jsonable
-    from .quench import _protocol
+    from .quench import _protocol, fire_differences
 
     if not (st.has_run(SEARCH_RUN) and st.run_attrs(SEARCH_RUN).get("complete")):
         return False
     a = st.run_attrs(SEARCH_RUN)
     want = json.loads(json.dumps(to_jsonable(search_params(_protocol(None, _search_kw(t))))))
     s0 = st.read_run_packing(SEARCH_RUN, "start")
-    return (a.get("kind") == KIND and a["params"] == want and s0.n == start.n and s0.d == start.d
+    return (a.get("kind") == KIND and not fire_differences(a["params"], want) and s0.n == start.n and s0.d == start.d
             and np.array_equal(s0.positions, start.positions) and np.array_equal(s0.diameters, start.diameters)
             and np.array_equal(s0.box, start.box))
 
@@ -467,6 +500,20 @@ def _complete_swapmc(st, t: dict) -> bool:
             and all(old.get(k) == v for k, v in want.items() if k != "max_sweeps"))
 
 
+def _check_counts(t: dict):
+    """The optional count keys of task ``t`` (budgets and checkpoint intervals): None or an
+    integer >= 1; ValueError naming the key otherwise."""
+    for key, what in (("aqs_maxiter", "aqs_maxiter must be None (FireParams' default)"),
+                      ("quench_maxiter", "quench_maxiter must be None (FireParams' default)"),
+                      ("checkpoint_every", "checkpoint_every (AQS steps between checkpoints) must be None (the "
+                                           "default, 50)"),
+                      ("quench_checkpoint_every", "quench_checkpoint_every (quench minimisations between "
+                                                  "checkpoints) must be None (none)")):
+        v = t[key]
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
+            raise ValueError(f"{what} or an integer >= 1, got {v!r}")
+
+
 def prepare_task(task: dict, path) -> dict:
     """The swap-MC preparation alone (resumable) into the store at ``path``: run ``swapmc`` and a
     ``sample`` run with its summary. Samples equal in `PREP_KEYS` but for P0 (fig3: P0 = 1e-2 and
@@ -475,6 +522,7 @@ def prepare_task(task: dict, path) -> dict:
 
     t = dict(SAMPLE_DEFAULTS)
     t.update({k: v for k, v in task.items() if k != "key"})
+    _check_counts(t)
     _check_shared_jamming(t)
     _check_ladder(t)
     _check_eq_rule(t)
@@ -499,7 +547,8 @@ def prepare_task(task: dict, path) -> dict:
     else:
         start = _swapmc_start(st, t)  # (a chain that is not equilibrated: refused here, with its message)
     # (shared_jamming: the quench's jamming search too, once for the samples of every P0)
-    search = _search_into(st, t, start) if t["shared_jamming"] else None
+    with _quench_budget_note(st, t):
+        search = _search_into(st, t, start) if t["shared_jamming"] else None
     summary = dict(key=task.get("key"), seed=t["seed"], phi_g=t["phi_g"], n=t["n"], d=t["d"],
                    **(_swapmc_summary(st) if t["phi_g"] is not None else {}), **_search_summary(search),
                    wall_time=time.perf_counter() - t0, cpu_time=time.process_time() - c0)
@@ -647,14 +696,7 @@ def sample_task(task: dict, path) -> dict:
     if unknown:
         raise ValueError(f"unknown sample parameter(s) {sorted(unknown)}; known: {sorted(t)}")
     t.update({k: v for k, v in task.items() if k != "key"})
-    for key, what in (("aqs_maxiter", "aqs_maxiter must be None (FireParams' default)"),
-                      ("checkpoint_every", "checkpoint_every (AQS steps between checkpoints) must be None (the "
-                                           "default, 50)"),
-                      ("quench_checkpoint_every", "quench_checkpoint_every (quench minimisations between "
-                                                  "checkpoints) must be None (none)")):
-        v = t[key]
-        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
-            raise ValueError(f"{what} or an integer >= 1, got {v!r}")
+    _check_counts(t)
     _check_shared_jamming(t)
     _check_ladder(t)
     _check_eq_rule(t)
@@ -706,9 +748,11 @@ def sample_task(task: dict, path) -> dict:
         # (stored by quench itself; an unfinished one resumes from its last checkpoint, or starts
         # again when it has none)
         ck = {} if t["quench_checkpoint_every"] is None else dict(checkpoint_every=int(t["quench_checkpoint_every"]))
-        search = _shared_search(st, t, start) if t["shared_jamming"] else None
-        res = quench(start, t["p0"], k_v=t["k_v"], tol=t["tol"], dphi0=t["dphi0"], dphi_min=t["dphi_min"],
-                     dphi_p=t["dphi_p"], store=st, run="quench", resume=True, search=search, **ck)
+        with _quench_budget_note(st, t):
+            search = _shared_search(st, t, start) if t["shared_jamming"] else None
+            res = quench(start, t["p0"], k_v=t["k_v"], tol=t["tol"], dphi0=t["dphi0"], dphi_min=t["dphi_min"],
+                         dphi_p=t["dphi_p"], store=st, run="quench", resume=True, search=search, **ck,
+                         **_quench_budget(t))
         q, p0_pack = res.summary(), res.packing
     summary.update(phi_j=q["phi_j"], phi0=q["phi0"], pressure=q["pressure"], z_nonrattler=q["z_nonrattler"])
 

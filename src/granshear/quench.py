@@ -35,7 +35,7 @@ import numpy as np
 
 from .contacts import coordination
 from .lammps_runtime import FireParams, LammpsSession, NotConvergedError
-from .minimizers import relax as relax_min, resolve_minimizer
+from .minimizers import BUDGET_FIELDS, record_budget_change, relax as relax_min, resolve_minimizer, same_but_budget
 from .packing import Packing, require_distinct_positions
 from .provenance import provenance, to_jsonable
 from .store import replaces_on_overwrite
@@ -163,6 +163,48 @@ def _normal(x):
     return json.loads(json.dumps(to_jsonable(x), sort_keys=True))
 
 
+def fire_differences(stored: dict, requested: dict) -> list:
+    """The keys in which two quench (or jamming-search) parameter dicts differ, the FIRE
+    iteration budget (`granshear.minimizers.BUDGET_FIELDS`: ``maxiter``, ``restarts``) aside:
+    a minimisation that converges within a smaller budget is bit for bit the same with a larger
+    one, so a stored quench may be resumed, or a search continued, with another budget. A
+    difference inside ``fire`` is named ``fire.<field>``."""
+    old, new = _normal(stored), _normal(requested)
+    diff = sorted(k for k in (set(old) | set(new)) - {"fire"} if old.get(k) != new.get(k))
+    fo, fn = old.get("fire"), new.get("fire")
+    if fo != fn:
+        if not (isinstance(fo, dict) and isinstance(fn, dict)):
+            diff.append("fire")
+        elif not same_but_budget(fo, fn):
+            diff += [f"fire.{k}" for k in sorted(set(fo) | set(fn)) if fo.get(k) != fn.get(k)
+                     and k not in BUDGET_FIELDS] or ["fire"]
+    return diff
+
+
+def fire_budget(params: dict) -> dict:
+    """The FIRE iteration budget (`BUDGET_FIELDS`) of a quench's (or search's) parameters."""
+    f = _normal(params).get("fire") or {}
+    return {k: f.get(k) for k in BUDGET_FIELDS}
+
+
+def require_stored(store, run: str, params: dict, kind: str) -> dict:
+    """Refuse to go on with run ``run`` of ``store`` made otherwise than ``params``: FileExistsError
+    naming both kinds, ValueError naming the parameters that differ (`fire_differences`: the FIRE
+    budget may differ). Returns the run's attrs."""
+    a = store.run_attrs(run)
+    if a.get("kind") != kind:
+        raise FileExistsError(f"{store.path}: run '{run}' is of kind {a.get('kind')!r}, not {kind!r}; use "
+                              "another store/name or overwrite it")
+    diff = fire_differences(a["params"], params)
+    if diff:
+        old, new = _normal(a["params"]), _normal(params)
+        get = lambda d, k: (d.get("fire") or {}).get(k[5:]) if k.startswith("fire.") else d.get(k)  # noqa: E731
+        raise ValueError(f"{store.path}: run '{run}' was made with other parameters (differ: {diff}; stored "
+                         f"{ {k: get(old, k) for k in diff} }, requested { {k: get(new, k) for k in diff} }); "
+                         "use another store or remove/overwrite it")
+    return a
+
+
 def check_search(search, packing: Packing, params: dict):
     """Refuse a search made from another start than ``packing`` or with another protocol than a
     quench's ``params``: ValueError naming what differs."""
@@ -177,10 +219,12 @@ def check_search(search, packing: Packing, params: dict):
                          "(differ: ['start'])")
     want = _normal({k: v for k, v in params.items() if k != "p0" and k not in COMPRESSION_FIELDS})
     have = _normal(search.params)
-    diff = sorted(k for k in set(want) | set(have) if want.get(k) != have.get(k))
+    diff = fire_differences(have, want)  # (the FIRE budget aside: the quench goes on with its own)
     if diff:
+        get = lambda d, k: (d.get("fire") or {}).get(k[5:]) if k.startswith("fire.") else d.get(k)  # noqa: E731
+        have, want = {k: get(have, k) for k in diff}, {k: get(want, k) for k in diff}
         raise ValueError(f"search: the jamming search was made with another protocol (differ: {diff}; search "
-                         f"{ {k: have.get(k) for k in diff} }, quench { {k: want.get(k) for k in diff} })")
+                         f"{have}, quench {want})")
 
 
 @replaces_on_overwrite
@@ -395,7 +439,7 @@ def _begin(store, run, packing, params, resume, overwrite, kind="quench", search
     if store is not None and store.has_run(run) and not overwrite:
         if not resume:
             store.create_run(run, kind, params)  # (FileExistsError naming the run and how to go on)
-        a = store.require_params(run, params, kind=kind)
+        a = require_stored(store, run, params, kind)  # (the FIRE budget may differ: recorded below)
         if a.get("complete"):
             raise ValueError(f"{store.path}: run '{run}' is a complete {kind}: nothing to resume (read it with "
                              f"Store.run_attrs('{run}')['result'], or pass overwrite=True to make it again)")
@@ -421,6 +465,9 @@ def _begin(store, run, packing, params, resume, overwrite, kind="quench", search
             state.pop("aux")
             state["rows_stored"] = state["n_min"]
             store.resume_run(run)
+            # (another FIRE budget from here on: its minimisations converge as they would have, the
+            # one that ran out of the old budget may now converge; the run's params keep the old)
+            record_budget_change(store, run, a, fire_budget(a["params"]), fire_budget(params))
             return state, aux, log
     # (fresh, replacing a stored run with overwrite=True, or an unfinished one without a checkpoint:
     # made again from its start)

@@ -15,7 +15,8 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..lammps_runtime import LammpsSession
-from ..minimizers import BUDGET_FIELDS, SwitchParams, note_minimum, relax, same_but_budget, stored_minimizer
+from ..minimizers import (BUDGET_FIELDS, SwitchParams, note_minimum, record_budget_change, relax, same_but_budget,
+                          stored_minimizer)
 from ..packing import Packing
 from ..provenance import provenance, to_jsonable
 from ..store import replaces_on_overwrite
@@ -200,21 +201,6 @@ def check_stored_run(store, run, run_params, packing, kind=None):
         return None
     compare_stored_run(store, run, attrs, run_params, packing)
     return attrs
-
-
-def record_budget_change(st, run, attrs, started: dict, requested: dict) -> dict:
-    """Append to run ``run``'s ``budget_changes`` (a list in its attrs) the minimiser budget
-    ``requested`` (`BUDGET_FIELDS`), from the step after its last complete one, when it is not
-    the one in force (``started``, the run's own, or the last change); returns the run's attrs as
-    they are now. The run's ``params`` keep the budget it was started with; each step's
-    ``iterations`` column shows what it used."""
-    log = list(attrs.get("budget_changes") or [])
-    if (log[-1]["budget"] if log else started) == requested:
-        return attrs
-    entry = dict(from_step=int(attrs.get("last_complete_step", -1)) + 1, budget=dict(requested),
-                 time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-    st.set_run_attrs(run, budget_changes=log + [entry])
-    return st.run_attrs(run)
 
 
 @replaces_on_overwrite
