@@ -82,6 +82,67 @@ def test_a_link_that_did_not_decorrelate_is_refused(first, tmp_path):
     assert lk["complete"] and not lk["result"]["independent"] and lk["result"]["fs_between"] > 0.5
 
 
+_KILLED_LINK = r"""
+import json, sys
+from granshear.pipeline import prepare_task
+from granshear.testing import kill_in_transaction
+k, task, path = int(sys.argv[1]), json.loads(sys.argv[2]), sys.argv[3]
+kill_in_transaction(k)
+prepare_task(task, path)
+"""
+
+
+def _link_transactions(task, path):
+    """How many store transactions (committing renames) a chain link makes, counted in-process."""
+    import os
+
+    real, count = os.replace, [0]
+
+    def replace(a, b):
+        count[0] += 1
+        return real(a, b)
+
+    os.replace = replace
+    try:
+        prepare_task(task, path)
+    finally:
+        os.replace = real
+    return count[0]
+
+
+def test_a_killed_link_resumes_bit_for_bit(first, tmp_path):
+    """A chain link killed (SIGKILL) inside any store transaction -- its link record, the swap
+    MC's checkpoints, the swap MC's end, the link's end, the preparation's record -- and made
+    again is the uninterrupted link: the same final state bit for bit, F_s between the states,
+    and link record."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    task = dict(T, seed=1, chain_spacing=3.0, chain_prev=str(first), key="prep_s1_chain")
+    ref_path = tmp_path / "ref.h5"
+    n_tx = _link_transactions(task, ref_path)
+    ref = Store(ref_path, create=False)
+    assert n_tx >= 5, n_tx  # (link created, swap MC started, >= 1 checkpoint, swap MC and link finished, record)
+    for k in sorted({2, 3, n_tx // 2, n_tx - 2, n_tx - 1, n_tx}):
+        path = tmp_path / f"killed{k}.h5"
+        child = subprocess.run([sys.executable, "-c", _KILLED_LINK, str(k), json.dumps(task), str(path)],
+                               capture_output=True, text=True, timeout=300)
+        assert child.returncode == -signal.SIGKILL, (k, child.stderr[-2000:])
+        st = Store(path, create=False)
+        assert not (st.has_run("sample") and st.run_attrs("sample").get("complete")), k
+        prepare_task(task, path)  # (made again: resumed where it stopped)
+        st = Store(path, create=False)
+        np.testing.assert_array_equal(_final(path).positions, _final(ref_path).positions, err_msg=f"kill {k}")
+        np.testing.assert_array_equal(_final(path).diameters, _final(ref_path).diameters, err_msg=f"kill {k}")
+        got, want = st.run_attrs(CHAIN_RUN), ref.run_attrs(CHAIN_RUN)
+        assert got["params"] == want["params"] and got["result"] == want["result"], k
+        timing = ("wall_time", "moves_per_second")  # (the only fields a resume may change)
+        drop = lambda r: {key: v for key, v in r.items() if key not in timing}  # noqa: E731
+        assert drop(st.run_attrs("swapmc")["result"]) == drop(ref.run_attrs("swapmc")["result"]), k
+
+
 @pytest.mark.parametrize("change, words", [
     (dict(chain_prev=None), "needs chain_prev"),
     (dict(chain_spacing=0.0), "chain_spacing .* must be a number > 0"),
