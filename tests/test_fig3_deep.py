@@ -249,6 +249,19 @@ def test_a_group_redefined_before_it_ran(fig3, tmp_path):
     other = [dict(g) for g in deep["groups"]]
     other[0] = dict(other[0], sweeps=[5_000_000, 7_000_000])
     refused(other)
+    # chain_spacing given to the 0.65/0.655 groups: their first seed's preparation (stored) is the
+    # same preparation in both definitions, the later seeds' are new ('_chain'): allowed
+    chained = [dict(g) for g in deep["groups"]]
+    for j in (0, 1):
+        chained[j] = dict(chained[j], chain_spacing=3.0)
+    ts = [t for t in fig3.tasks_for(dict(deep, groups=chained)) if t["phi_g"] == 0.65]
+    assert {fig3.prep_key(t) for t in ts if t["seed"] == 0} == {"prep_phig0.65_s0_eos"}
+    assert all(t.get("chain_spacing") is None for t in ts if t["seed"] == 0)
+    assert {fig3.prep_key(t) for t in ts if t["seed"] == 1} == {"prep_phig0.65_s1_eos_chain"}
+    assert fig3.group_unused(out, dict(deep, groups=chained))("groups", 0, deep["groups"][0], chained[0])
+    # ... but not once the first seed's preparation would change with it (its sweeps)
+    changed = dict(chained[0], sweeps=[5_000_000, 7_000_000])
+    assert not fig3.group_unused(out, dict(deep, groups=chained))("groups", 0, deep["groups"][0], changed)
     # once a sample of the 0.64 group exists (even unfinished), the group is fixed
     (out / "samples" / "P0.01_phig0.64_s9.h5.tmp.1.x").write_bytes(b"x")
     refused(old)

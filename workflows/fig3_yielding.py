@@ -468,9 +468,14 @@ def group_unused(out, p: dict):
     """`granshear.workflow.prepare_out`'s ``unused`` for this scene: entry ``i`` of the stored
     ``groups`` may be redefined if none of its samples has a store in ``out`` (finished or not)
     and none of its stored preparations (swap MC, jamming search) is one the new definition would
-    use: e.g. a group given ``eq_rule`` (preparations ``..._eos``) after its settled-v2 chains
-    were made; those stay in ``prep/``, unused, and nothing stored is read under other parameters."""
+    use under other parameters: e.g. a group given ``eq_rule`` (preparations ``..._eos``) after
+    its settled-v2 chains were made -- those stay in ``prep/``, unused -- or given
+    ``chain_spacing`` after its first seed's preparation was made: that one is the same
+    preparation in both (the same `granshear.pipeline.PREP_KEYS` and search keys) and is kept.
+    Nothing stored is read under other parameters."""
     import functools
+
+    from granshear.pipeline import PREP_KEYS, SAMPLE_DEFAULTS, SEARCH_KEYS
 
     out = Path(out)
 
@@ -491,9 +496,14 @@ def group_unused(out, p: dict):
             ts_old, ts_new = entry_tasks(old), entry_tasks(new)
         except (ValueError, KeyError, TypeError):  # (an entry this code cannot read: keep it fixed)
             return False
-        kept = {prep_key(t) for t in ts_old} & {prep_key(t) for t in ts_new}
+        def specs(ts):  # (each preparation's identity: what a sample of it asks for)
+            keys = lambda t: PREP_KEYS + (SEARCH_KEYS if t.get("shared_jamming") else ())  # noqa: E731
+            return {prep_key(t): {k: t.get(k, SAMPLE_DEFAULTS.get(k)) for k in keys(t)} for t in ts}
+
+        a, b = specs(ts_old), specs(ts_new)
+        changed = {k for k in set(a) & set(b) if a[k] != b[k]}
         return (not any(stored("samples", t["key"]) for t in ts_old)
-                and not any(stored("prep", k) for k in kept))
+                and not any(stored("prep", k) for k in changed))
 
     return unused
 
