@@ -197,12 +197,16 @@ def require_stored(store, run: str, params: dict, kind: str) -> dict:
                               "another store/name or overwrite it")
     diff = fire_differences(a["params"], params)
     if diff:
-        old, new = _normal(a["params"]), _normal(params)
-        get = lambda d, k: (d.get("fire") or {}).get(k[5:]) if k.startswith("fire.") else d.get(k)  # noqa: E731
         raise ValueError(f"{store.path}: run '{run}' was made with other parameters (differ: {diff}; stored "
-                         f"{ {k: get(old, k) for k in diff} }, requested { {k: get(new, k) for k in diff} }); "
+                         f"{_values(a['params'], diff)}, requested {_values(params, diff)}); "
                          "use another store or remove/overwrite it")
     return a
+
+
+def _values(params: dict, keys: list) -> dict:
+    """The values of ``keys`` (`fire_differences`' names: ``fire.<field>`` inside ``fire``)."""
+    d = _normal(params)
+    return {k: (d.get("fire") or {}).get(k[5:]) if k.startswith("fire.") else d.get(k) for k in keys}
 
 
 def check_search(search, packing: Packing, params: dict):
@@ -221,10 +225,8 @@ def check_search(search, packing: Packing, params: dict):
     have = _normal(search.params)
     diff = fire_differences(have, want)  # (the FIRE budget aside: the quench goes on with its own)
     if diff:
-        get = lambda d, k: (d.get("fire") or {}).get(k[5:]) if k.startswith("fire.") else d.get(k)  # noqa: E731
-        have, want = {k: get(have, k) for k in diff}, {k: get(want, k) for k in diff}
         raise ValueError(f"search: the jamming search was made with another protocol (differ: {diff}; search "
-                         f"{have}, quench {want})")
+                         f"{_values(have, diff)}, quench {_values(want, diff)})")
 
 
 @replaces_on_overwrite
