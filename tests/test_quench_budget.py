@@ -132,3 +132,34 @@ def test_pipeline_key_quench_maxiter(tmp_path):
         np.testing.assert_array_equal(sa.read_log("quench")[col], sb.read_log("quench")[col], err_msg=col)
     assert sa.run_attrs("sample")["params"]["quench_maxiter"] == 10  # (the task as started; a budget)
     assert "quench_maxiter" not in sb.run_attrs("sample")["params"]
+
+
+def test_fig3_carries_quench_maxiter_where_not_the_default(load_scene, tmp_path):
+    """fig3 tasks (grid, groups and the preparations made from them) carry quench_maxiter only
+    where the preset's value is not FireParams' default (the reference preset's 1e7), so every
+    stored task of the other presets is unchanged; a run folder resumed with another value
+    records it as a budget change instead of refusing; a bad value names the parameter."""
+    from granshear.workflow import _checked, prepare_out
+
+    fig3 = load_scene("fig3_yielding")
+    for name, p in fig3.PRESETS.items():
+        tasks = fig3.tasks_for(p)
+        want = None if p["quench_maxiter"] == FireParams.maxiter else p["quench_maxiter"]
+        assert all(t.get("quench_maxiter") == want for t in tasks), name
+    assert fig3.PRESETS["reference"]["quench_maxiter"] == 10_000_000
+    assert all("quench_maxiter" not in t for t in fig3.tasks_for(fig3.PRESETS["deep"]))
+    ref = fig3.tasks_for(fig3.PRESETS["reference"])
+    seen = []
+    fig3.with_shared_preps(ref, tmp_path, lambda fn, ts, where, run_name: seen.extend(ts))
+    assert seen and all(t["quench_maxiter"] == 10_000_000 for t in seen)  # (the searches made in prep/)
+    out = tmp_path / "run"
+    p = dict(fig3.PRESETS["small"], preset="small")
+    prepare_out(out, dict(p, quench_maxiter=1_000_000))
+    (out / "result.txt").write_text("a result")
+    prepare_out(out, dict(p, quench_maxiter=5_000_000))
+    import json
+
+    pj = json.loads((out / "params.json").read_text())
+    assert pj["budget_changes"][-1]["quench_maxiter"] == [1_000_000, 5_000_000]
+    with pytest.raises(SystemExit, match="quench_maxiter"):
+        _checked(dict(quench_maxiter=0), fig3.PRESETS["small"], "--set")
