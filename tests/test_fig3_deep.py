@@ -107,7 +107,14 @@ def test_deep_groups(fig3):
     assert [t["seed"] for t in tasks] == sorted(t["seed"] for t in tasks)
     # one preparation per (phi_g, seed), shared by the P0 values of the new groups
     preps = Counter(fig3.prep_key(t) for t in new)
-    assert preps["prep_phig0.65_s3_eos"] == 2 and preps["prep_random_s0"] == 2 and preps["prep_phig0.6_s9"] == 1
+    assert preps["prep_phig0.65_s3_eos_chain"] == 2 and preps["prep_random_s0"] == 2 and preps["prep_phig0.6_s9"] == 1
+    # the 0.65 and 0.655 preparations: seed 0 the independent ladder chain, seeds 1-7 the states of
+    # one chain each, 3 tau_alpha apart (chain_spacing: certified at 0.64, docs/swapmc.md)
+    for t in new:
+        if t["phi_g"] in (0.65, 0.655):
+            first = t["seed"] == 0
+            assert t.get("chain_spacing") == (None if first else 3.0), t["key"]
+            assert t.get("ladder_from") == ({0.65: 0.64, 0.655: 0.65}[t["phi_g"]] if first else None), t["key"]
 
 
 def _deep_with(fig3, *groups, **top):
@@ -319,9 +326,10 @@ def test_status_plans_the_groups(fig3):
 
 def test_estimate_per_group(fig3, tmp_path, capsys):
     """--estimate-only for deep: the grid (the central run) is not new work, finished stores in
-    --out are not either; the settled-eos-v1 chains at 0.64-0.655 cost EOS_TAU (13-40) tau_alpha in
-    all, at their phi's cost per sweep, 1.3-6 times the fixed-factor model of the grid's chains (no
-    tau_alpha is a lower bound any more); the calendar time is at least the work over 2 workers."""
+    --out are not either; the settled-eos-v1 chains at 0.64-0.655 cost EOS_TAU (13-60) tau_alpha in
+    all, at their phi's cost per sweep, and at 0.65-0.655 only seed 0's is independent, the others
+    3 tau_alpha each (chain_spacing; no tau_alpha is a lower bound any more); the calendar time is
+    at least the work over 2 workers."""
     from granshear.pipeline import estimate_prep_seconds, swap_seconds_per_particle_sweep
     from granshear.store import Store
 
@@ -338,10 +346,13 @@ def test_estimate_per_group(fig3, tmp_path, capsys):
     t = next(t for t in fig3.tasks_for(p) if t["key"] == "P0.01_phig0.655_s0")
     # (the 0.655 chains are on the compression ladder, judged by settled-eos-v1: EOS_TAU tau_alpha)
     assert t["ladder_from"] == 0.65 and t["eq_rule"] == "settled-eos-v1" and fig3.TAU_ALPHA_N1000[0.655] == 1.0e6
-    lo, hi = (x * 8 * swap_seconds_per_particle_sweep(0.655) * 1000 / 3600 for x in (13 * 1.0e6, 60 * 1.0e6))
+    # (seed 0 the independent chain, EOS_TAU tau_alpha; seeds 1-7 one chain_spacing = 3 tau_alpha each)
+    lo, hi = ((x + 7 * 3.0) * 1.0e6 * swap_seconds_per_particle_sweep(0.655) * 1000 / 3600 for x in (13, 60))
     assert pr[0.655]["swap_hours"] == pytest.approx([lo, hi])
-    legacy = estimate_prep_seconds(dict(t, shared_jamming=None)) * 8 / 3600
-    assert pr[0.655]["swap_hours"][0] > legacy and pr[0.655]["swap_hours"][1] > 3 * legacy
+    indep = [8 * x * 1.0e6 * swap_seconds_per_particle_sweep(0.655) * 1000 / 3600 for x in (13, 60)]
+    assert pr[0.655]["swap_hours"][0] < indep[0] / 3 and pr[0.655]["swap_hours"][1] < indep[1] / 5
+    # (the legacy fixed-factor model of one chain, for scale: below even the chain's lower end)
+    assert estimate_prep_seconds(dict(t, shared_jamming=None)) / 3600 < pr[0.655]["swap_hours"][0]
     assert e["low_hours"] == pytest.approx(e["sample_hours"] + sum(r["swap_hours"][0] + r["search_hours"]
                                                                     for r in pr.values()))
     assert fig3.calendar_hours(e, 2) >= e["low_hours"] / 2 and fig3.calendar_hours(e, 2, True) >= e["high_hours"] / 2
@@ -357,14 +368,14 @@ def test_estimate_per_group(fig3, tmp_path, capsys):
     # finished stores in --out: a central sample and a new one, and a finished preparation
     out = tmp_path / "run"
     for sub, key in (("samples", "P0.01_phig0.6_s0"), ("samples", "P0.01_phig0.655_s3"),
-                     ("prep", "prep_phig0.655_s3_eos")):
+                     ("prep", "prep_phig0.655_s3_eos_chain")):
         st = Store(out / sub / f"{key}.h5")
         st.create_run("sample", "sample", {})
         st.finish_run("sample", {})
     e2 = fig3.group_estimate(p, out)
     assert e2["done"] == 2 and e2["todo"] == 63 and e2["grid_missing"] == 63
     pr2 = {r["phi_g"]: r for r in e2["preparations"]}
-    assert pr2[0.655]["chains"] == 7 and pr2[0.65]["chains"] == 8  # (prep_phig0.655_s3_eos is made)
+    assert pr2[0.655]["chains"] == 7 and pr2[0.65]["chains"] == 8  # (prep_phig0.655_s3_eos_chain is made)
 
 
 def _curve(rng, eps_p, nu, end, step=5e-3, noise=0.01):

@@ -128,8 +128,12 @@ PRESETS = {
     # 0.64 preparations are judged by settled-eos-v1 (Z within the bracketed Z_eq(0.64) = 33.40 +-
     # 0.19: docs/swapmc.md, "Bracketing"; the central run's 0.64 ones, seeds 0-7, end 0.5-1.5 above
     # it); so are the 0.65 and 0.655 ones (Z_eq = 36.89 +- 0.17 and 39.47 +- 0.18; their first
-    # settled-v2 preparations, seed 0, stay in prep/ unused, `group_unused`). aqs_maxiter: the
-    # budget the central run finished with (a budget, not identity)
+    # settled-v2 preparations, seed 0, stay in prep/ unused, `group_unused`). The 0.65 and 0.655
+    # preparations of seeds 1-7 are the states of one chain each (chain_spacing = 3 tau_alpha from
+    # the seed before; seed 0 the independent ladder chain): certified at 0.64 against 4
+    # independent settled-eos-v1 preparations (phi_j -0.84, Z -0.18 combined SE; every link F_s <
+    # 0.18; 6x fewer sweeps per state: benchmarks/bench_chain_preparations.py, docs/swapmc.md).
+    # aqs_maxiter: the budget the central run finished with (a budget, not identity)
     "deep": dict(n=1000, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8,
                  sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
                  step=[5e-4, 2e-3], phi_mct=0.594, eps_min=1e-2, x=0.9, c=0.98, dphi0=1e-4, dphi_min=1e-6,
@@ -137,10 +141,11 @@ PRESETS = {
                  quench_maxiter=1_000_000,
                  groups=[dict(phi_g=[0.65, 0.655], p0=[1e-2], seeds=[0, 8], sweeps=[4_000_000, 7_000_000],
                               max_sweeps=[60_000_000, 120_000_000], ladder_from=[0.64, 0.65],
-                              snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True, eq_rule="settled-eos-v1"),
+                              snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True, eq_rule="settled-eos-v1",
+                              chain_spacing=3.0),
                          dict(phi_g=[0.65, 0.655], p0=[10.0], seeds=[0, 8], sweeps=[4_000_000, 7_000_000],
                               max_sweeps=[60_000_000, 120_000_000], ladder_from=[0.64, 0.65], shared_jamming=True,
-                              eq_rule="settled-eos-v1"),
+                              eq_rule="settled-eos-v1", chain_spacing=3.0),
                          dict(phi_g=[0.60], p0=[1e-2], seeds=[8, 16], max_sweeps=[520_000], max_strain=0.40,
                               snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True),
                          dict(phi_g=[0.64], p0=[1e-2], seeds=[8, 16], max_sweeps=[30_000_000],
