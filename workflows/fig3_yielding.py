@@ -133,6 +133,8 @@ PRESETS = {
     # the seed before; seed 0 the independent ladder chain): certified at 0.64 against 4
     # independent settled-eos-v1 preparations (phi_j -0.84, Z -0.18 combined SE; every link F_s <
     # 0.18; 6x fewer sweeps per state: benchmarks/bench_chain_preparations.py, docs/swapmc.md).
+    # max_sweeps at 0.65: 1e8 (was 6e7, a budget: the seed-0 ladder chain had run 4.6e7 sweeps with
+    # its windows at Z = 37.3-37.4, still 2-3 sigma above Z_eq = 36.89 +- 0.17, 2026-12-25).
     # aqs_maxiter: the budget the central run finished with (a budget, not identity)
     "deep": dict(n=1000, d=3, phi_g=[0.60, 0.62, 0.63, 0.64], p0=[1e-2, 10.0], samples=8,
                  sweeps=[30000, 140000, 500000, 1600000], min_tau=3.0, swap_window=0.2, max_strain=0.25,
@@ -140,11 +142,11 @@ PRESETS = {
                  dphi_p=1e-4, tol=1e-11, max_step=0.0, aqs_minimizer=None, aqs_maxiter=10_000_000,
                  quench_maxiter=1_000_000,
                  groups=[dict(phi_g=[0.65, 0.655], p0=[1e-2], seeds=[0, 8], sweeps=[4_000_000, 7_000_000],
-                              max_sweeps=[60_000_000, 120_000_000], ladder_from=[0.64, 0.65],
+                              max_sweeps=[100_000_000, 120_000_000], ladder_from=[0.64, 0.65],
                               snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True, eq_rule="settled-eos-v1",
                               chain_spacing=3.0),
                          dict(phi_g=[0.65, 0.655], p0=[10.0], seeds=[0, 8], sweeps=[4_000_000, 7_000_000],
-                              max_sweeps=[60_000_000, 120_000_000], ladder_from=[0.64, 0.65], shared_jamming=True,
+                              max_sweeps=[100_000_000, 120_000_000], ladder_from=[0.64, 0.65], shared_jamming=True,
                               eq_rule="settled-eos-v1", chain_spacing=3.0),
                          dict(phi_g=[0.60], p0=[1e-2], seeds=[8, 16], max_sweeps=[520_000], max_strain=0.40,
                               snapshot_strains=DEEP_SNAPSHOTS, shared_jamming=True),
