@@ -199,8 +199,8 @@ def test_a_central_folder_continues_as_deep(fig3, tmp_path):
     # a group's max_sweeps is a budget (a chain continues when it is raised); its sweeps are not
     more = [dict(g, max_sweeps=[2 * x for x in g["max_sweeps"]]) if "max_sweeps" in g else g for g in deep["groups"]]
     prepare_out(out, dict(deep, groups=more))
-    assert json.loads((out / "params.json").read_text())["params"]["groups"][0]["max_sweeps"] == [120_000_000,
-                                                                                               240_000_000]
+    assert json.loads((out / "params.json").read_text())["params"]["groups"][0]["max_sweeps"] == [
+        2 * x for x in deep["groups"][0]["max_sweeps"]]
     with pytest.raises(SystemExit, match="other parameters"):
         prepare_out(out, dict(deep, groups=[dict(deep["groups"][0], sweeps=[5_000_000, 7_000_000])]
                           + deep["groups"][1:]))
