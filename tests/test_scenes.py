@@ -384,7 +384,7 @@ def test_fig4_outputs_carry_the_bootstrap_and_both_phi_r(tmp_path, monkeypatch):
 
     f4 = load("fig4_entropy")
     data = _fig4_data(np.random.default_rng(0))
-    monkeypatch.setattr(f4, "collect", lambda p, out: data)
+    monkeypatch.setattr(f4, "collect", lambda p, out, tasks=None: data)
     monkeypatch.setattr(granshear.ensemble, "run_ensemble", lambda *a, **k: None)
     base = ["--serial", "--set", "ns=[2,4,6,8,10,12]", "--set", "n_fit_min=6", "--set", "phi_r=0.55",
             "--set", "n_boot=10", "--set", "phi_g=[0.6,0.62]", "--set", "samples=4"]
@@ -412,6 +412,45 @@ def test_fig4_outputs_carry_the_bootstrap_and_both_phi_r(tmp_path, monkeypatch):
         for i, pk in enumerate(data[pt["phi_g"]]["dec"][pt["strain"]]["packings"]):
             vf.compute(pk, reset=i == 0)
         assert pt["dv2"] == pytest.approx(vf.dv2, rel=1e-12) and pt["dv2_err"] == pytest.approx(vf.dv2_err, rel=1e-12)
+
+
+def test_fig4_analyse_finished_reads_only_finished_samples(tmp_path, monkeypatch):
+    """fig4 --analyse-finished runs nothing and analyses the samples whose run 'fig4' is complete
+    (the others, unfinished or absent, are left out and counted); a folder without params.json,
+    or without any finished sample, is refused naming the option."""
+    import granshear.ensemble
+    from granshear.store import Store
+
+    f4 = load("fig4_entropy")
+    data = _fig4_data(np.random.default_rng(0))
+    seen = {}
+    monkeypatch.setattr(f4, "collect", lambda p, out, tasks=None: seen.setdefault("tasks", tasks) and data)
+    base = ["--serial", "--set", "ns=[2,4,6,8,10,12]", "--set", "n_fit_min=6", "--set", "phi_r=0.55",
+            "--set", "n_boot=10", "--set", "phi_g=[0.6,0.62]", "--set", "samples=2"]
+    with pytest.raises(SystemExit, match="--analyse-finished: .* not a run folder"):
+        f4.main(base + ["--out", str(tmp_path / "none"), "--analyse-finished"])
+    out = tmp_path / "run"
+    monkeypatch.setattr(granshear.ensemble, "run_ensemble", lambda *a, **k: None)
+    assert f4.main(base + ["--out", str(out)]) == 0  # (the folder's params.json; nothing run)
+    with pytest.raises(SystemExit, match="no finished sample"):
+        f4.main(base + ["--out", str(out), "--analyse-finished"])
+
+    def no_run(*a, **k):
+        raise AssertionError("--analyse-finished ran samples")
+
+    monkeypatch.setattr(granshear.ensemble, "run_ensemble", no_run)
+    from granshear.workflow import resolve_params, scene_parser
+
+    keys = [t["key"] for t in f4.tasks_for(resolve_params(scene_parser(f4.__doc__, f4.PRESETS, "x"), f4.PRESETS,
+                                                              base)[0])]
+    for k, finish in zip(keys, (True, False, True)):  # (the 4th store is absent)
+        st = Store(out / "samples" / f"{k}.h5")
+        st.create_run("fig4", "fig4", {})
+        if finish:
+            st.finish_run("fig4", {})
+    seen.clear()
+    assert f4.main(base + ["--out", str(out), "--analyse-finished"]) == 0
+    assert [t["key"] for t in seen["tasks"]] == [keys[0], keys[2]] and len(keys) == 4
 
 
 def test_fig4_central_decompresses_the_snapshots_of_a_fig3_run(tmp_path):

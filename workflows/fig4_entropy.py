@@ -235,15 +235,15 @@ def by_phi_g(groups: dict) -> list:
     return sorted(groups.items(), key=lambda kv: phi_g_order(kv[0]))
 
 
-def collect(p, out):
+def collect(p, out, tasks=None):
     """Per phi_g: stress-strain curves (one per sample); per (phi_g, strain): phi_j of each sample
     jammed there, its jammed packing and the sample (index into the curves); ``lower``: (strain,
     phi_j_lower, sample key) of each decompression whose input was already unjammed (phi_j NaN;
-    phi_j > phi_j_lower)."""
+    phi_j > phi_j_lower). ``tasks``: the samples to read (default: every task of ``p``)."""
     from granshear.store import Store
 
     data = {}
-    for t in tasks_for(p):
+    for t in (tasks_for(p) if tasks is None else tasks):
         st = Store(out / "samples" / f"{t['key']}.h5", create=False)
         g = data.setdefault(t["phi_g"], dict(curves=[], dec={}, lower=[], cmp={}))
         lg = st.read_log("shear")
@@ -378,6 +378,9 @@ def main(argv=None):
     from granshear.workflow import format_cost, prepare_out, resolve_params, scene_parser, write_report
 
     ap = scene_parser(__doc__, PRESETS, "runs/fig4_entropy")
+    ap.add_argument("--analyse-finished", action="store_true",
+                    help="run nothing: analyse the samples of --out whose decompressions are all finished (a "
+                         "run longer than a session; the report counts them against the samples planned)")
     p, args = resolve_params(ap, PRESETS, argv)
     if p.get("unjammed", "lower") not in UNJAMMED:
         raise SystemExit(f"error: parameter unjammed must be one of {UNJAMMED} (what to do with a snapshot already "
@@ -398,12 +401,24 @@ def main(argv=None):
     print(format_cost(estimate_core_seconds(p), len(tasks), workers))
     if args.estimate_only:
         return 0
+    if args.analyse_finished and not (Path(args.out) / "params.json").is_file():
+        raise SystemExit(f"error: --analyse-finished: {args.out} is not a run folder of this scene (no params.json)")
     out = prepare_out(args.out, p)
-    t0 = time.perf_counter()
-    run_ensemble(fig4_task, tasks, out / "samples", serial=args.serial, n_workers=args.workers,
-                 scheduler=args.scheduler, run_name="fig4")
-    print(f"samples done in {time.perf_counter() - t0:.0f} s")
-    data = collect(p, out)
+    if args.analyse_finished:
+        from granshear.ensemble import sample_is_complete
+
+        done = [t for t in tasks if sample_is_complete(out / "samples" / f"{t['key']}.h5", "fig4")]
+        if not done:
+            raise SystemExit(f"error: --analyse-finished: no finished sample in {out / 'samples'}")
+        print(f"analysing the {len(done)} finished samples (of {len(tasks)}): "
+              f"{', '.join(t['key'] for t in done)}")
+    else:
+        t0 = time.perf_counter()
+        run_ensemble(fig4_task, tasks, out / "samples", serial=args.serial, n_workers=args.workers,
+                     scheduler=args.scheduler, run_name="fig4")
+        print(f"samples done in {time.perf_counter() - t0:.0f} s")
+        done = tasks
+    data = collect(p, out, done)
     beside = beside_rows(data)
     if not jammed_groups(data):
         return beside_only(data, beside, p, out)
