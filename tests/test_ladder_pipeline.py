@@ -114,10 +114,14 @@ def test_bad_ladder_group_names_the_key(fig3, group, words):
 
 
 def test_only_selects_preparations_and_their_rungs(fig3, tmp_path, capsys):
-    """--prepare-only --only: the matching preparations and the rungs below them, nothing else."""
+    """--prepare-only --only: the matching preparations and the rungs below them, nothing else;
+    a chain state takes the states before it along, and their first's ladder rungs."""
     tasks = fig3.tasks_for(dict(fig3.PRESETS["deep"]))
-    keys = {fig3.prep_key(t) for t in tasks if fig3._is_rung_of(t, tasks, {"prep_phig0.655_s1_eos"})}
-    assert keys == {"prep_phig0.65_s1_eos", "prep_phig0.64_s1"}  # (0.64 s1: the central run's, no eq_rule)
+    keys = {fig3.prep_key(t) for t in tasks if fig3._is_rung_of(t, tasks, {"prep_phig0.655_s0_eos"})}
+    assert keys == {"prep_phig0.65_s0_eos", "prep_phig0.64_s0"}  # (0.64 s0: the central run's, no eq_rule)
+    keys = {fig3.prep_key(t) for t in tasks if fig3._is_rung_of(t, tasks, {"prep_phig0.655_s2_eos_chain"})}
+    assert keys == {"prep_phig0.655_s1_eos_chain", "prep_phig0.655_s0_eos", "prep_phig0.65_s0_eos",
+                    "prep_phig0.64_s0"}
     with pytest.raises(SystemExit, match="matches no sample"):  # (without --prepare-only: sample keys)
         fig3.main(["--preset", "deep", "--only", "prep_phig0.65_s0", "--out", str(tmp_path / "a")])
     with pytest.raises(SystemExit, match="runs nothing"):
