@@ -540,3 +540,27 @@ def test_fig4_points_beside_the_decompressions():
     assert (out / "fig4a_phij_vs_strain.png").stat().st_size > 0
     with pytest.raises(SystemExit, match="parameter unjammed must be one of"):
         f4.main(["--preset", "small", "--set", "unjammed='drop'", "--estimate-only"])
+
+
+def test_fig4_analysis_parameters_may_change_under_the_same_out(tmp_path):
+    """fig4's ANALYSIS_KEYS (cluster sizes, fit windows, references, bootstrap) are read by the
+    analysis only: a run folder takes other values (params.json records them, analysis_changes);
+    a parameter of the stored runs (dec_steps) is still refused; the central preset's clusters stay
+    below N/2 - 100 (n = 500 of 1000 reaches periodic images in sheared states)."""
+    import json
+
+    from granshear.workflow import prepare_out
+
+    f4 = load("fig4_entropy")
+    p = dict(f4.PRESETS["small"], preset="small")
+    out = tmp_path / "run"
+    prepare_out(out, p, analysis_keys=f4.ANALYSIS_KEYS)
+    (out / "result.txt").write_text("a result")
+    prepare_out(out, dict(p, ns=[2, 4, 6], n_boot=50), analysis_keys=f4.ANALYSIS_KEYS)
+    (change,) = json.loads((out / "params.json").read_text())["analysis_changes"]
+    assert change["ns"] == [p["ns"], [2, 4, 6]] and change["n_boot"] == [p["n_boot"], 50]
+    with pytest.raises(SystemExit, match="other parameters"):
+        prepare_out(out, dict(p, ns=[2, 4, 6], n_boot=50, dec_steps=[1e-3]), analysis_keys=f4.ANALYSIS_KEYS)
+    with pytest.raises(SystemExit, match="other parameters"):  # (a scene that names none: as before)
+        prepare_out(out, dict(p, ns=[2, 4]))
+    assert max(f4.PRESETS["central"]["ns"]) <= f4.PRESETS["central"]["n"] / 2 - 100

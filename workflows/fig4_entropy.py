@@ -79,12 +79,14 @@ PRESETS = {
     # central: no samples of its own -- the near-jamming samples of a fig3 run with snapshots
     # (`source`: the deep preset's folder; its finished P0 = 1e-2 stores at every phi_g are copied
     # into --out, never written), decompressed with 5x the paper's steps (certified at N = 256,
-    # docs/aqs_fidelity.md). dv2 at N = 1000 is the paper's cluster slope over n <= 500: not the
-    # certified estimator the paper's n >= 1500 needs (docs/analysis.md). Random starts (no phi_g)
-    # are the group phi_g None ("none" in the tables), first.
+    # docs/aqs_fidelity.md). dv2 at N = 1000 is the paper's cluster slope over n <= 400: not the
+    # certified estimator the paper's n >= 1500 needs (docs/analysis.md). (n = 500 of 1000 needs a
+    # cluster radius ~0.49 L, beyond L/2 in the denser parts of the decompressed sheared states:
+    # periodic images, refused by `cluster_neighbours` on the first deep samples, 2026-12-25.)
+    # Random starts (no phi_g) are the group phi_g None ("none" in the tables), first.
     "central": dict(n=1000, d=3, source="runs/fig3_deep", phi_g=[], p0=1e-2, samples=0, sweeps=0, max_strain=0.2,
                     step=5e-4, snap_every=0.02, dec_steps=[5e-4, 1.25e-4, 2.5e-5, 5e-6],
-                    ns=[50, 100, 150, 200, 300, 400, 500], n_fit_min=100, phi_r=0.655, eps_min=1e-2, x=0.9,
+                    ns=[50, 100, 150, 200, 300, 400], n_fit_min=100, phi_r=0.655, eps_min=1e-2, x=0.9,
                     dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-4, tol=1e-11, sconf_table="", phij_table="", n_boot=200,
                     boot_seed=0, phi_r_measured=list(PHI_J_RANDOM_N1000), unjammed="compress"),
     "paper": dict(n=8000, d=3, phi_g=[0.598, 0.61, 0.62, 0.63, 0.643, 0.655], p0=1e-2, samples=96, sweeps=100000,
@@ -93,6 +95,13 @@ PRESETS = {
                   x=0.9, dphi0=1e-4, dphi_min=1e-6, dphi_p=1e-5, tol=1e-11, sconf_table="", phij_table="",
                   n_boot=200, boot_seed=0, phi_r_measured=[], unjammed="lower"),
 }
+
+
+#: the parameters only the analysis reads (cluster sizes, fit windows, references, bootstrap, user
+#: tables): a run folder may be analysed again with other values (params.json records each change,
+#: ``analysis_changes``); the samples and decompressions stored do not depend on them
+ANALYSIS_KEYS = ("ns", "n_fit_min", "phi_r", "eps_min", "x", "n_boot", "boot_seed", "phi_r_measured", "sconf_table",
+                 "phij_table")
 
 
 def snapshot_strains(p) -> list:
@@ -403,7 +412,7 @@ def main(argv=None):
         return 0
     if args.analyse_finished and not (Path(args.out) / "params.json").is_file():
         raise SystemExit(f"error: --analyse-finished: {args.out} is not a run folder of this scene (no params.json)")
-    out = prepare_out(args.out, p)
+    out = prepare_out(args.out, p, analysis_keys=ANALYSIS_KEYS)
     if args.analyse_finished:
         from granshear.ensemble import sample_is_complete
 

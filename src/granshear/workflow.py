@@ -216,7 +216,7 @@ def changed_entries(old, new) -> list:
     return [i for i, (a, b) in enumerate(zip(old or [], new)) if _fixed(a) != _fixed(b)]
 
 
-def prepare_out(out, params: dict, count_keys=("samples",), unused=None) -> Path:
+def prepare_out(out, params: dict, count_keys=("samples",), unused=None, analysis_keys=()) -> Path:
     """Create the output folder and store params.json (with provenance); a re-run with other
     parameters into the same folder is refused (finished samples would not match), except for
     ``count_keys`` (how many samples: changing them adds or leaves out whole samples, each of
@@ -224,8 +224,10 @@ def prepare_out(out, params: dict, count_keys=("samples",), unused=None) -> Path
     iteration budget) and `EXTEND_PARAMS` grown by entries at the end (`extends`: e.g. a `central`
     run folder continued as `deep`, which adds sample groups; with ``unused(key, i, old, new)``,
     the scene's word that nothing stored in ``out`` for entry i of ``key`` would be reused by its
-    new definition, such an entry may also be redefined); params.json then records the new value (``count_changes``,
-    ``budget_changes``, ``extensions``, the latter with the indices it redefined)."""
+    new definition, such an entry may also be redefined) and ``analysis_keys`` (the scene's parameters
+    that only its analysis reads, never a stored run: e.g. fig4's cluster sizes); params.json then
+    records the new value (``count_changes``, ``budget_changes``, ``extensions``, the latter with the
+    indices it redefined, ``analysis_changes``)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SystemExit(f"error: --out {out} exists and is not a folder; choose another --out")
@@ -254,7 +256,8 @@ def prepare_out(out, params: dict, count_keys=("samples",), unused=None) -> Path
         diff = {k: (old.get(k), v) for k, v in clean.items() if old.get(k) != v and k != "preset"}
         grown = tuple(k for k, v in diff.items() if k in EXTEND_PARAMS
                       and extends(*v, unused=None if unused is None else (lambda i, a, b, k=k: unused(k, i, a, b))))
-        hard = {k: v for k, v in diff.items() if k not in tuple(count_keys) + BUDGET_PARAMS + grown}
+        hard = {k: v for k, v in diff.items() if k not in tuple(count_keys) + BUDGET_PARAMS + grown
+                + tuple(analysis_keys)}
         if hard:
             raise SystemExit(f"error: {out} holds results made with other parameters {hard}; "
                              "use another --out (finished samples are reused only for identical parameters)")
@@ -262,7 +265,7 @@ def prepare_out(out, params: dict, count_keys=("samples",), unused=None) -> Path
             stored["params"] = {**old, **{k: clean[k] for k in diff}}
             now = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
             for name, keys in (("count_changes", tuple(count_keys)), ("budget_changes", BUDGET_PARAMS),
-                               ("extensions", grown)):
+                               ("extensions", grown), ("analysis_changes", tuple(analysis_keys))):
                 change = {k: list(v) for k, v in diff.items() if k in keys}
                 if change:
                     # (each entry: {key: [old, new], ..., "time": when the resume asked for it};
