@@ -478,11 +478,9 @@ def group_unused(out, p: dict):
     use under other parameters: e.g. a group given ``eq_rule`` (preparations ``..._eos``) after
     its settled-v2 chains were made -- those stay in ``prep/``, unused -- or given
     ``chain_spacing`` after its first seed's preparation was made: that one is the same
-    preparation in both (the same `granshear.pipeline.PREP_KEYS` and search keys) and is kept.
+    preparation in both (the same `prep_identity`) and is kept.
     Nothing stored is read under other parameters."""
     import functools
-
-    from granshear.pipeline import PREP_KEYS, SAMPLE_DEFAULTS, SEARCH_KEYS
 
     out = Path(out)
 
@@ -503,11 +501,7 @@ def group_unused(out, p: dict):
             ts_old, ts_new = entry_tasks(old), entry_tasks(new)
         except (ValueError, KeyError, TypeError):  # (an entry this code cannot read: keep it fixed)
             return False
-        def specs(ts):  # (each preparation's identity: what a sample of it asks for)
-            keys = lambda t: PREP_KEYS + (SEARCH_KEYS if t.get("shared_jamming") else ())  # noqa: E731
-            return {prep_key(t): {k: t.get(k, SAMPLE_DEFAULTS.get(k)) for k in keys(t)} for t in ts}
-
-        a, b = specs(ts_old), specs(ts_new)
+        a, b = ({prep_key(t): prep_identity(t) for t in ts} for ts in (ts_old, ts_new))
         changed = {k for k in set(a) & set(b) if a[k] != b[k]}
         return (not any(stored("samples", t["key"]) for t in ts_old)
                 and not any(stored("prep", k) for k in changed))
@@ -626,16 +620,21 @@ def sample_key(p0, phi_g, seed) -> str:
     return f"P{p0:g}_random_s{seed}" if phi_g is None else f"P{p0:g}_phig{phi_g:g}_s{seed}"
 
 
-def _check_shared_preps(tasks):
-    """Samples that share a preparation (`prep_key`: one (phi_g, seed)) must ask for the same one
-    (`granshear.pipeline.PREP_KEYS`; with shared_jamming also its jamming search): SystemExit
-    naming two samples and the keys by which they differ."""
+def prep_identity(t: dict) -> dict:
+    """What sample task ``t`` asks of its preparation: `granshear.pipeline.PREP_KEYS` and, with
+    shared_jamming, the keys of its jamming search (SEARCH_KEYS), unset keys at their defaults."""
     from granshear.pipeline import PREP_KEYS, SAMPLE_DEFAULTS, SEARCH_KEYS
 
+    keys = PREP_KEYS + (SEARCH_KEYS if t.get("shared_jamming") else ())
+    return {k: t.get(k, SAMPLE_DEFAULTS.get(k)) for k in keys}
+
+
+def _check_shared_preps(tasks):
+    """Samples that share a preparation (`prep_key`: one (phi_g, seed)) must ask for the same one
+    (`prep_identity`): SystemExit naming two samples and the keys by which they differ."""
     seen = {}
     for t in tasks:
-        keys = PREP_KEYS + (SEARCH_KEYS if t.get("shared_jamming") else ())
-        want = {k: t.get(k, SAMPLE_DEFAULTS.get(k)) for k in keys}
+        want = prep_identity(t)
         other = seen.setdefault(prep_key(t), (t["key"], want))
         diff = sorted(k for k in set(want) | set(other[1]) if want.get(k) != other[1].get(k))
         if diff:

@@ -189,13 +189,10 @@ def fire_budget(params: dict) -> dict:
 
 def require_stored(store, run: str, params: dict, kind: str) -> dict:
     """Refuse to go on with run ``run`` of ``store`` made otherwise than ``params``: FileExistsError
-    naming both kinds, ValueError naming the parameters that differ (`fire_differences`: the FIRE
-    budget may differ). Returns the run's attrs."""
-    a = store.run_attrs(run)
-    if a.get("kind") != kind:
-        raise FileExistsError(f"{store.path}: run '{run}' is of kind {a.get('kind')!r}, not {kind!r}; use "
-                              "another store/name or overwrite it")
-    diff = fire_differences(a["params"], params)
+    naming both kinds, ValueError naming the parameters that differ (`Store.require_params` for all
+    but ``fire``, then `fire_differences` on it: the FIRE budget may differ). Returns the run's attrs."""
+    a = store.require_params(run, params, kind=kind, ignore=("fire",))
+    diff = fire_differences({"fire": a["params"].get("fire")}, {"fire": _normal(params).get("fire")})
     if diff:
         raise ValueError(f"{store.path}: run '{run}' was made with other parameters (differ: {diff}; stored "
                          f"{_values(a['params'], diff)}, requested {_values(params, diff)}); "
